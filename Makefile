@@ -1,0 +1,40 @@
+# phorhum: all set-up on a fresh machine goes through this file.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export PYOPENGL_PLATFORM ?= egl
+export ANNY_CACHE_DIR ?= $(HOME)/.cache/anny
+
+.PHONY: venv demo test bench clean-venv
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	# torch first: the pinned CPU build comes from this machine's local wheel, and
+	# installing it before anything else stops a dependency from pulling a CUDA build.
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[test]'
+	# mediapipe 0.10.21 (the last release with mediapipe.solutions and its .tflite models)
+	# declares numpy<2, jax and opencv-contrib-python. We install it without its
+	# dependencies so opencv-contrib does not overwrite opencv-python-headless's cv2/
+	# folder, and add the few runtime packages it really imports.
+	$(BIN)/pip install -q --no-deps mediapipe==0.10.21
+	$(BIN)/pip install -q absl-py attrs flatbuffers 'protobuf<5' sentencepiece matplotlib
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/phorhum reconstruct examples/pifu_ryota.png --out out/ --texture
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q tests
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/reconstruct.py
+	$(BIN)/python benchmarks/synth.py
+	$(BIN)/python benchmarks/train.py
+
+clean-venv:
+	rm -rf $(VENV)

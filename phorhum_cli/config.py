@@ -1,0 +1,140 @@
+"""Frozen configuration dataclasses with named presets (``tiny``, ``small``, ``paper``).
+
+Subsystems with many knobs keep their own config dataclass beside their code
+(``synth.config.SynthConfig``, ``train.config.TrainConfig``) and follow the same rules:
+frozen, one docstring per field, validated in ``__post_init__``, presets as classmethods.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+from .errors import ConfigError
+
+
+def _check(cond: bool, msg: str) -> None:
+    if not cond:
+        raise ConfigError(msg)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of the PHORHUM network (paper §3.4)."""
+
+    name: str = "small"
+    """Preset name this config was made from (informational)."""
+    image_size: int = 256
+    """Square input resolution (pixels) the feature extractor G sees."""
+    enc_channels: tuple[int, ...] = (32, 64, 128, 256, 256, 256)
+    """Filters of each U-Net encoder layer; every layer after the first halves the resolution
+    with blur-pooling."""
+    dec_channels: tuple[int, ...] = (256, 256, 128, 128, 64)
+    """Filters of each U-Net decoder layer (bilinear x2 upsampling + skip concatenation)."""
+    convs_per_layer: int = 1
+    """3x3 convolutions in each encoder/decoder layer."""
+    feature_dim: int = 64
+    """Channels of the pixel-aligned feature map z_x (the paper: 256)."""
+    mlp_width: int = 256
+    """Width of each fully connected layer of f."""
+    mlp_depth: int = 6
+    """Number of hidden fully connected layers of f (the paper: 8)."""
+    pe_freqs: int = 6
+    """Octaves of the Fourier positional encoding gamma(x)."""
+    shading_width: int = 128
+    """Width of the shading network s (the paper: 256)."""
+    shading_depth: int = 3
+    """Hidden layers of the shading network s (the paper: 3)."""
+    illum_dim: int = 16
+    """Size of the illumination code l (the paper: 16)."""
+    init_sharpness: float = 20.0
+    """Initial value of the learnable sharpness k of sigma(k d)."""
+    geometric_init_radius: float = 0.5
+    """The SDF starts as a sphere of this radius (metres) around the volume centre, which keeps
+    the first sphere traces and eikonal terms well defined."""
+
+    def __post_init__(self) -> None:
+        _check(self.image_size >= 16 and self.image_size % (2 ** (len(self.enc_channels) - 1)) == 0,
+               f"image_size {self.image_size} must be >= 16 and divisible by 2^(encoder layers - 1)")
+        _check(len(self.dec_channels) <= len(self.enc_channels) - 1,
+               "dec_channels may have at most len(enc_channels) - 1 layers")
+        _check(self.mlp_depth >= 2, "mlp_depth must be >= 2")
+        _check(self.illum_dim > 0 and self.feature_dim > 0, "illum_dim and feature_dim must be > 0")
+
+    # presets -------------------------------------------------------------------------------
+    @classmethod
+    def tiny(cls) -> "ModelConfig":
+        """For tests: runs in milliseconds."""
+        return cls(name="tiny", image_size=32, enc_channels=(8, 16, 16), dec_channels=(16,),
+                   feature_dim=8, mlp_width=32, mlp_depth=3, pe_freqs=2, shading_width=16,
+                   shading_depth=2, illum_dim=16)
+
+    @classmethod
+    def small(cls) -> "ModelConfig":
+        """CPU-trainable default: the shipped model."""
+        return cls()
+
+    @classmethod
+    def paper(cls) -> "ModelConfig":
+        """The paper's sizes (§3.4): 13-layer U-Net, 64 -> 512 filters, 256-d features,
+        8 x 512 MLP with a skip to the middle, 3 x 256 shading network, 16-d light code."""
+        return cls(name="paper", image_size=512,
+                   enc_channels=(64, 128, 256, 512, 512, 512, 512),
+                   dec_channels=(512, 512, 512, 256, 256, 256),
+                   convs_per_layer=2, feature_dim=256, mlp_width=512, mlp_depth=8,
+                   pe_freqs=6, shading_width=256, shading_depth=3, illum_dim=16)
+
+    @classmethod
+    def preset(cls, name: str) -> "ModelConfig":
+        presets = {"tiny": cls.tiny, "small": cls.small, "paper": cls.paper}
+        if name not in presets:
+            raise ConfigError(f"unknown model preset {name!r}; choose one of {', '.join(presets)}")
+        return presets[name]()
+
+    # (de)serialisation ---------------------------------------------------------------------
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "ModelConfig":
+        try:
+            raw = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"model config is not valid JSON ({exc.msg})") from None
+        if not isinstance(raw, dict):
+            raise ConfigError("model config must be a JSON object")
+        names = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = set(raw) - set(names)
+        if unknown:
+            raise ConfigError(f"model config has unknown fields {sorted(unknown)}")
+        kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()}
+        try:
+            return cls(**kwargs)
+        except TypeError as exc:
+            raise ConfigError(f"model config is malformed ({exc})") from None
+
+
+@dataclass(frozen=True)
+class MeshConfig:
+    """Octree mesh extraction (paper §4, suppl. "Inference timings")."""
+
+    resolution: int = 256
+    """Final grid resolution along the longest side of the surface's bounding box (power of two)."""
+    coarse_resolution: int = 32
+    """Resolution of the first probe over the whole reconstruction volume."""
+    batch_points: int = 64 ** 3
+    """SDF queries per network call."""
+    band: float = 1.5
+    """A cell is refined when min |sdf| over its corners is below band x its diagonal (a
+    Lipschitz margin: learned SDFs are not exact distances)."""
+    bbox_margin: float = 0.03
+    """Margin (m) added around the surface's bounding box found by the coarse probe."""
+
+    def __post_init__(self) -> None:
+        r = self.resolution
+        _check(r >= 8 and (r & (r - 1)) == 0, f"resolution {r} must be a power of two >= 8")
+        c = self.coarse_resolution
+        _check(c >= 4 and (c & (c - 1)) == 0 and c <= r,
+               f"coarse_resolution {c} must be a power of two between 4 and resolution")
+        _check(self.batch_points > 0, "batch_points must be > 0")
+        _check(self.band > 0, "band must be > 0")
