@@ -1,0 +1,68 @@
+"""The ``phorhum`` command: one Typer app composed of one module per command.
+
+Command modules import the heavy core (torch, trimesh, ...) inside their functions, so
+``phorhum --help`` stays fast. Core errors (``PhorhumError``) become one line on stderr and
+exit code 2 here, and nowhere else.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+
+import typer
+
+app = typer.Typer(
+    name="phorhum",
+    help="One photo of a dressed person -> a complete 3D human (geometry, albedo, shading, light).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+# name -> module in phorhum_cli.cli; each module defines ``register(app)``.
+COMMANDS = ["reconstruct", "detect", "bake", "light", "relight", "composite",
+            "synth", "train", "evaluate", "info"]
+
+
+def _register_all() -> None:
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f"phorhum_cli.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"phorhum_cli.cli.{name}":
+                continue  # command not built yet
+            raise
+        mod.register(app)
+
+
+_register_all()
+
+
+def main() -> None:
+    """Console entry point: run the app, turning PhorhumError into exit code 2."""
+    from phorhum_cli.errors import PhorhumError
+
+    try:
+        app(standalone_mode=False)
+    except PhorhumError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        typer.echo("aborted", err=True)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        sys.exit(130)
+    except Exception as exc:  # click usage errors
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            sys.exit(2)
+        if isinstance(exc, click.exceptions.Exit):
+            sys.exit(exc.exit_code)
+        if isinstance(exc, click.exceptions.Abort):
+            sys.exit(130)
+        raise

@@ -1,0 +1,29 @@
+"""Helpers shared by the command modules: the rich console, progress bars, tables."""
+from __future__ import annotations
+
+from contextlib import contextmanager
+from typing import Callable, Iterator
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+console = Console(stderr=True)
+
+ProgressFn = Callable[[str, int, int], None]
+"""Core progress callback: (task description, done, total)."""
+
+
+@contextmanager
+def progress_callback() -> Iterator[ProgressFn]:
+    """Yield a ``(desc, done, total)`` callback that drives a rich progress bar per task."""
+    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                        TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=False)
+    tasks: dict[str, int] = {}
+
+    def cb(desc: str, done: int, total: int) -> None:
+        if desc not in tasks:
+            tasks[desc] = progress.add_task(desc, total=max(total, 1))
+        progress.update(tasks[desc], completed=done, total=max(total, 1))
+
+    with progress:
+        yield cb

@@ -1,0 +1,66 @@
+"""The implicit field f (paper §3): MLP (z_x, gamma(x)) -> (signed distance d, albedo a)."""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from ..config import ModelConfig
+
+
+def positional_encoding(x: torch.Tensor, n_freqs: int) -> torch.Tensor:
+    """Basic Fourier features (Tancik et al. 2020): (..., 3) -> (..., 3 + 6 n_freqs)."""
+    if n_freqs == 0:
+        return x
+    freqs = (2.0 ** torch.arange(n_freqs, device=x.device, dtype=x.dtype)) * math.pi
+    xf = x[..., None, :] * freqs[:, None]  # (..., F, 3)
+    xf = xf.flatten(-2)  # (..., 3F)
+    return torch.cat([x, torch.sin(xf), torch.cos(xf)], dim=-1)
+
+
+class ImplicitField(nn.Module):
+    """f: (features (N, C), normalised points (N, 3)) -> (sdf (N,), albedo (N, 3)).
+
+    ``mlp_depth`` Swish layers of ``mlp_width`` with the input concatenated again at the
+    middle layer (the paper's skip connection). The last layer is initialised so that the
+    SDF starts as a sphere (geometric initialisation, Atzmon & Lipman 2020), which keeps early
+    sphere tracing and the eikonal term meaningful.
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        in_dim = cfg.feature_dim + 3 + 6 * cfg.pe_freqs
+        self.in_dim = in_dim
+        self.skip_at = cfg.mlp_depth // 2
+        layers = []
+        d = in_dim
+        for i in range(cfg.mlp_depth):
+            if i == self.skip_at:
+                d += in_dim
+            layers.append(nn.Linear(d, cfg.mlp_width))
+            d = cfg.mlp_width
+        self.layers = nn.ModuleList(layers)
+        self.out = nn.Linear(cfg.mlp_width, 4)
+        # Geometric init: sdf(x) ~ |x_norm| * s - r at start, via a small last layer and a bias.
+        nn.init.normal_(self.out.weight, 0.0, 1e-3)
+        nn.init.zeros_(self.out.bias)
+        self.radius = cfg.geometric_init_radius
+
+    def forward(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
+                center: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """feats (N, C), xn (N, 3) normalised, x_metric (N, 3) metres -> (sdf (N,), albedo (N, 3))."""
+        h0 = torch.cat([feats, positional_encoding(xn, self.cfg.pe_freqs)], dim=-1)  # (N, in_dim)
+        h = h0
+        for i, layer in enumerate(self.layers):
+            if i == self.skip_at:
+                h = torch.cat([h, h0], dim=-1) / math.sqrt(2.0)
+            h = F.silu(layer(h))
+        o = self.out(h)  # (N, 4)
+        # The sphere prior is an additive, analytic term: the network learns the residual.
+        prior = (x_metric - center).norm(dim=-1) - self.radius
+        sdf = o[:, 0] + prior
+        albedo = torch.sigmoid(o[:, 1:])
+        return sdf, albedo

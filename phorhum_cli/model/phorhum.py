@@ -1,0 +1,94 @@
+"""PHORHUM: G (U-Net) -> pixel-aligned features -> f (SDF + albedo), s (shading), l (light)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from .. import camera
+from ..config import ModelConfig
+from .fields import ImplicitField
+from .shading import IlluminationHead, ShadingNet
+from .unet import UNet
+
+
+@dataclass
+class Encoding:
+    """What the image encoder gives back: everything the point queries need."""
+
+    features: torch.Tensor
+    """(B, C, h, w) pixel-aligned feature map, channels-last in memory (faster grid_sample)."""
+    code: torch.Tensor
+    """(B, illum_dim) illumination code l."""
+
+
+class Phorhum(nn.Module):
+    """The whole network. Points are in the camera frame of :mod:`phorhum_cli.camera` (metres)."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.unet = UNet(cfg)
+        self.field = ImplicitField(cfg)
+        self.shading = ShadingNet(cfg)
+        self.illum = IlluminationHead(self.unet.bottleneck_channels, cfg)
+        # Learnable sharpness k of sigma(k d), used by the sign loss and the ray sign test.
+        self.sharpness = nn.Parameter(torch.tensor(float(cfg.init_sharpness)))
+        self.register_buffer("center", torch.tensor(camera.BOX_CENTER), persistent=False)
+
+    # ---------------------------------------------------------------------------- encoding
+    def encode(self, image: torch.Tensor) -> Encoding:
+        """image (B, 3, H, W) float in [0, 1] -> Encoding. H = W = cfg.image_size."""
+        feats, bottleneck = self.unet(image)
+        return Encoding(feats.contiguous(memory_format=torch.channels_last), self.illum(bottleneck))
+
+    def sample_features(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
+        """Bilinear pixel access b(G(I), pi(x)): points (B, N, 3) -> features (B, N, C)."""
+        uv = camera.project(points)  # (B, N, 2)
+        f = F.grid_sample(enc.features, uv[:, :, None, :], mode="bilinear",
+                          padding_mode="border", align_corners=False)  # (B, C, N, 1)
+        return f[..., 0].transpose(1, 2)  # (B, N, C)
+
+    # ------------------------------------------------------------------------------ fields
+    def query(self, enc: Encoding, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """points (B, N, 3) -> (sdf (B, N), albedo (B, N, 3))."""
+        B, N, _ = points.shape
+        z = self.sample_features(enc, points).reshape(B * N, -1)  # (BN, C)
+        x = points.reshape(B * N, 3)
+        sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center)
+        return sdf.view(B, N), albedo.view(B, N, 3)
+
+    def query_sdf(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
+        """points (B, N, 3) -> sdf (B, N)."""
+        return self.query(enc, points)[0]
+
+    def query_with_normals(self, enc: Encoding, points: torch.Tensor, create_graph: bool = False
+                           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """points (B, N, 3) -> (sdf (B, N), albedo (B, N, 3), grad (B, N, 3) = n_x = nabla_x d).
+
+        With ``create_graph`` the gradient is differentiable (training: eikonal, normal loss).
+        """
+        with torch.enable_grad():
+            p = points if points.requires_grad else points.detach().requires_grad_(True)
+            sdf, albedo = self.query(enc, p)
+            (grad,) = torch.autograd.grad(sdf.sum(), p, create_graph=create_graph)
+        return sdf, albedo, grad
+
+    def shade(self, normals: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
+        """s(n, l): normals (B, N, 3) (normalised inside), code (B, L) -> shading (B, N, 3)."""
+        B, N, _ = normals.shape
+        n = F.normalize(normals, dim=-1).reshape(B * N, 3)
+        l = code[:, None, :].expand(B, N, code.shape[-1]).reshape(B * N, -1)
+        return self.shading(n, l).view(B, N, 3)
+
+
+def count_parameters(model: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
+
+
+def build_model(cfg: ModelConfig) -> Phorhum:
+    """A freshly initialised network for ``cfg``."""
+    return Phorhum(cfg)
