@@ -39,30 +39,17 @@ _register_all()
 
 
 def main() -> None:
-    """Console entry point: run the app, turning PhorhumError into exit code 2."""
+    """Console entry point: run the app, turning PhorhumError into one line and exit code 2.
+
+    Usage errors (unknown option, missing argument) are Typer's own: usage text, exit code 2.
+    """
     from phorhum_cli.errors import PhorhumError
 
     try:
-        app(standalone_mode=False)
+        app()
     except PhorhumError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)
-    except typer.Exit as exc:
-        sys.exit(exc.exit_code)
-    except typer.Abort:
-        typer.echo("aborted", err=True)
-        sys.exit(130)
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         sys.exit(130)
-    except Exception as exc:  # click usage errors
-        import click
-
-        if isinstance(exc, click.exceptions.ClickException):
-            exc.show()
-            sys.exit(2)
-        if isinstance(exc, click.exceptions.Exit):
-            sys.exit(exc.exit_code)
-        if isinstance(exc, click.exceptions.Abort):
-            sys.exit(130)
-        raise

@@ -1,0 +1,51 @@
+"""`phorhum reconstruct IMAGE...`: photo(s) of a person -> meshes, light code and previews."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    app.command("reconstruct")(reconstruct)
+
+
+def reconstruct(
+    images: List[Path] = typer.Argument(..., help="JPEG/PNG photos of one dressed person each."),
+    out: Path = typer.Option(Path("out"), "-o", "--out", help="Output folder; each image gets OUT/<image name>/."),
+    resolution: int = typer.Option(256, "--resolution", "-r", help="Marching-cubes grid resolution (power of two: 128, 256, 512...)."),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", "-c", help="Model .safetensors file (default: the weights shipped with phorhum)."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+    fmt: str = typer.Option("glb", "--format", "-f", help="Mesh format: glb, obj or ply."),
+    detect: bool = typer.Option(True, "--detect/--no-detect", help="Find and crop the person first (--no-detect for pre-cropped, person-centred input)."),
+    texture: bool = typer.Option(False, "--texture/--no-texture", help="Also bake the albedo into a UV atlas (textured .glb and .obj)."),
+    texture_size: int = typer.Option(2048, "--texture-size", help="Atlas size in texels (with --texture)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing OUT/<image name>/ folder."),
+) -> None:
+    """Reconstruct a complete 3D person (geometry, albedo, shading, light) from each photo.
+
+    Writes, per image: mesh_albedo and mesh_shaded (vertex colours), surface.npz, light.json,
+    preview PNGs (front/back normals, albedo, shaded) and result.json.
+    """
+    from rich.table import Table
+
+    from ..io.checkpoints import load_model, resolve_device
+    from ..pipeline import reconstruct as run
+    from .common import console, progress_callback
+
+    dev = resolve_device(device)
+    model = load_model(checkpoint, dev)  # fail before any work if the checkpoint is bad
+    table = Table(title="phorhum reconstruct")
+    for col in ("image", "vertices", "faces", "SDF queries (% dense)", "seconds", "output"):
+        table.add_column(col)
+    for image in images:
+        with progress_callback() as cb:
+            rec = run(image, out, checkpoint=checkpoint, resolution=resolution, device=device, fmt=fmt,
+                      detect=detect, texture=texture, texture_size=texture_size, overwrite=overwrite,
+                      progress=cb, model=model)
+        st, tm = rec["stats"], rec["timings"]
+        table.add_row(str(image), f"{st['vertices']:,}", f"{st['faces']:,}",
+                      f"{st['queries']:,} ({100 * st['query_fraction']:.1f} %)",
+                      f"{sum(tm.values()):.1f}", rec["out_dir"])
+    console.print(table)

@@ -1,0 +1,188 @@
+"""Find people in a photo: boxes, soft silhouettes and body landmarks.
+
+MediaPipe Pose (BlazePose, with its segmentation head) is the detector. For several people it
+runs MediaPipe selfie segmentation over the whole photo, splits the silhouette into connected
+components and runs Pose inside each one. OpenCV's HOG pedestrian detector is the fallback when
+MediaPipe cannot be imported (it gives boxes only).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+# BlazePose landmark indices (33 points).
+NOSE, L_EYE, R_EYE = 0, 2, 5
+L_EAR, R_EAR = 7, 8
+L_SHOULDER, R_SHOULDER = 11, 12
+L_HIP, R_HIP = 23, 24
+L_KNEE, R_KNEE = 25, 26
+L_ANKLE, R_ANKLE = 27, 28
+L_HEEL, R_HEEL, L_FOOT, R_FOOT = 29, 30, 31, 32
+
+VISIBLE = 0.5
+"""Landmark visibility above which a joint counts as seen inside the photo."""
+
+
+@dataclass
+class Person:
+    """One person found in a photo (pixel coordinates of that photo)."""
+
+    box: tuple[float, float, float, float]
+    """(x0, y0, x1, y1) of the visible person, pixels; x1, y1 exclusive."""
+    score: float
+    """Detection confidence in [0, 1]."""
+    mask: np.ndarray | None = None
+    """(H, W) float32 in [0, 1]: this person's silhouette over the whole photo, or None."""
+    landmarks: np.ndarray | None = None
+    """(33, 4) float: x, y (pixels), z (relative), visibility per BlazePose landmark, or None."""
+    method: str = "mediapipe-pose"
+    """Which detector found the person."""
+    extra: dict = field(default_factory=dict)
+
+
+def _mp():
+    import mediapipe as mp  # heavy: only when detecting
+
+    return mp
+
+
+def _box_of(mask: np.ndarray) -> tuple[float, float, float, float] | None:
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return None
+    return float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)
+
+
+def _largest_component(binary: np.ndarray, min_area: int) -> np.ndarray | None:
+    import cv2
+
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return None
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[k, cv2.CC_STAT_AREA] < min_area:
+        return None
+    return labels == k
+
+
+def _pose(image_rgb: np.ndarray, pose) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Run a MediaPipe Pose object: -> (landmarks (33, 4) in pixels or None, mask (H, W) or None)."""
+    H, W = image_rgb.shape[:2]
+    res = pose.process(np.ascontiguousarray(image_rgb))
+    if res.pose_landmarks is None:
+        return None, None
+    lm = np.array([[p.x * W, p.y * H, p.z * W, p.visibility] for p in res.pose_landmarks.landmark],
+                  dtype=np.float64)  # (33, 4)
+    mask = None if res.segmentation_mask is None else np.asarray(res.segmentation_mask, np.float32)
+    return lm, mask
+
+
+def _person_from_pose(lm: np.ndarray, mask: np.ndarray | None, H: int, W: int,
+                      mask_threshold: float = 0.5) -> Person | None:
+    """Combine landmarks and the soft mask into a Person; None if neither is usable."""
+    box = None
+    if mask is not None:
+        comp = _largest_component(mask > mask_threshold, min_area=max(64, H * W // 2000))
+        if comp is not None:
+            mask = np.where(comp, mask, 0.0).astype(np.float32)
+            box = _box_of(comp)
+    if box is None:
+        seen = lm[lm[:, 3] > VISIBLE]
+        if len(seen) < 4:
+            return None
+        x0, y0 = seen[:, 0].min(), seen[:, 1].min()
+        x1, y1 = seen[:, 0].max(), seen[:, 1].max()
+        pad = 0.1 * max(x1 - x0, y1 - y0)
+        box = (max(0.0, x0 - pad), max(0.0, y0 - 2 * pad), min(float(W), x1 + pad), min(float(H), y1 + pad))
+    score = float(np.mean(lm[:, 3]))
+    return Person(box=box, score=score, mask=mask, landmarks=lm)
+
+
+def _hog_people(image_rgb: np.ndarray) -> list[Person]:
+    import cv2
+
+    hog = cv2.HOGDescriptor()
+    hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+    H, W = image_rgb.shape[:2]
+    scale = min(1.0, 800.0 / max(H, W))
+    small = cv2.resize(image_rgb, (int(W * scale), int(H * scale))) if scale < 1 else image_rgb
+    rects, weights = hog.detectMultiScale(cv2.cvtColor(small, cv2.COLOR_RGB2GRAY), winStride=(8, 8),
+                                          padding=(8, 8), scale=1.05)
+    people = []
+    for (x, y, w, h), s in zip(rects, np.ravel(weights)):
+        box = (x / scale, y / scale, (x + w) / scale, (y + h) / scale)
+        people.append(Person(box=box, score=float(min(1.0, s / 2.0)), method="opencv-hog"))
+    people.sort(key=lambda p: -(p.box[2] - p.box[0]) * (p.box[3] - p.box[1]))
+    return people
+
+
+def detect_people(image_rgb: np.ndarray, multi: bool = False) -> list[Person]:
+    """Return the people in ``image_rgb`` (H, W, 3) uint8, largest first; [] if nobody.
+
+    ``multi`` finds every person (selfie segmentation -> components -> Pose per component);
+    otherwise only the most prominent one is returned.
+    """
+    H, W = image_rgb.shape[:2]
+    try:
+        mp = _mp()
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        log.warning("mediapipe unavailable (%s); falling back to OpenCV HOG boxes", exc)
+        people = _hog_people(image_rgb)
+        return people if multi else people[:1]
+
+    with mp.solutions.pose.Pose(static_image_mode=True, enable_segmentation=True,
+                                model_complexity=1, min_detection_confidence=0.5) as pose:
+        if not multi:
+            lm, mask = _pose(image_rgb, pose)
+            if lm is None:
+                return []
+            p = _person_from_pose(lm, mask, H, W)
+            return [] if p is None else [p]
+
+        with mp.solutions.selfie_segmentation.SelfieSegmentation(model_selection=0) as seg:
+            soft = np.asarray(seg.process(np.ascontiguousarray(image_rgb)).segmentation_mask, np.float32)
+        import cv2
+
+        n, labels, stats, _ = cv2.connectedComponentsWithStats((soft > 0.5).astype(np.uint8), connectivity=8)
+        min_area = max(256, H * W // 400)
+        people: list[Person] = []
+        for k in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1 if n > 1 else []:
+            if stats[k, cv2.CC_STAT_AREA] < min_area:
+                break
+            x, y, w, h = (int(v) for v in stats[k, :4])
+            pad = int(0.15 * max(w, h))
+            xa, ya, xb, yb = max(0, x - pad), max(0, y - pad), min(W, x + w + pad), min(H, y + h + pad)
+            # Pose sees only this region, with the other components greyed out so it locks on
+            # the right person.
+            sub = image_rgb[ya:yb, xa:xb].copy()
+            other = (labels[ya:yb, xa:xb] != k) & (labels[ya:yb, xa:xb] != 0)
+            sub[other] = 127
+            lm, m = _pose(sub, pose)
+            comp_mask = np.where(labels == k, soft, 0.0).astype(np.float32)
+            if lm is None:
+                # Segmentation says "person" but Pose disagrees: keep it only if it is tall.
+                if h < 1.5 * w:
+                    continue
+                people.append(Person(box=(float(x), float(y), float(x + w), float(y + h)), score=0.3,
+                                     mask=comp_mask, method="mediapipe-selfie"))
+                continue
+            lm[:, 0] += xa
+            lm[:, 1] += ya
+            full = np.zeros((H, W), np.float32)
+            if m is not None:
+                full[ya:yb, xa:xb] = m
+                full = np.maximum(full, comp_mask) * (labels == k)
+            else:
+                full = comp_mask
+            p = _person_from_pose(lm, full, H, W)
+            if p is not None:
+                people.append(p)
+        if not people:
+            lm, mask = _pose(image_rgb, pose)
+            p = None if lm is None else _person_from_pose(lm, mask, H, W)
+            people = [] if p is None else [p]
+    return people

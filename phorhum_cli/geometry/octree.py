@@ -1,0 +1,186 @@
+"""Coarse-to-fine ("octree") evaluation of an SDF and marching cubes (paper §4, suppl.).
+
+1. Probe the whole reconstruction volume on a coarse grid to find the surface's bounding box.
+2. Lay the final grid (``resolution`` cells along the box's longest side) over that box and
+   evaluate it level by level: at each level only the cells whose corners straddle the zero
+   level set, or whose smallest |sdf| is within ``band`` cell diagonals, are split into 8;
+   every other grid point takes the trilinear interpolation of the coarser level (the sign
+   there is certain, so marching cubes emits nothing from it).
+3. Marching cubes at level 0 (scikit-image) on the final grid.
+
+Every cell that contains surface at the finest level has all 8 corners evaluated exactly, so
+the mesh equals the dense-grid mesh wherever the band holds (tests assert this).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .. import camera
+from ..config import MeshConfig
+
+log = logging.getLogger(__name__)
+
+SdfFn = Callable[[np.ndarray], np.ndarray]
+"""Batch SDF: points (N, 3) float32 -> distances (N,) float32."""
+ProgressFn = Callable[[str, int, int], None]
+
+
+@dataclass
+class OctreeStats:
+    """How much work the extraction did."""
+
+    queries: int
+    """Number of SDF evaluations (all levels, the coarse probe included)."""
+    dense_queries: int
+    """Points a dense grid of the same resolution over the same box would evaluate."""
+    levels: int
+    bounds: np.ndarray
+    """(2, 3) box the final grid covers."""
+
+    @property
+    def fraction(self) -> float:
+        return self.queries / max(self.dense_queries, 1)
+
+
+@dataclass
+class Mesh:
+    """A triangle mesh: vertices (V, 3) float32, faces (F, 3) int64, vertex normals from MC."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    stats: OctreeStats
+
+
+def _eval_batched(sdf: SdfFn, pts: np.ndarray, batch: int) -> np.ndarray:
+    out = np.empty(len(pts), dtype=np.float32)
+    for i in range(0, len(pts), batch):
+        out[i:i + batch] = sdf(pts[i:i + batch].astype(np.float32))
+    return out
+
+
+def _grid_points(lo: np.ndarray, step: float, idx: np.ndarray) -> np.ndarray:
+    """Integer grid indices (N, 3) -> world points (N, 3)."""
+    return lo[None, :] + idx.astype(np.float64) * step
+
+
+def _cells_to_refine(values: np.ndarray, cell: float, band: float) -> np.ndarray:
+    """values (n+1, n+1, n+1) on a level grid -> bool (n, n, n): cells near the surface."""
+    corners = np.stack([values[i:values.shape[0] - 1 + i, j:values.shape[1] - 1 + j, k:values.shape[2] - 1 + k]
+                        for i in (0, 1) for j in (0, 1) for k in (0, 1)])  # (8, n, n, n)
+    vmin, vmax = corners.min(0), corners.max(0)
+    straddle = (vmin <= 0) & (vmax >= 0)
+    near = np.abs(corners).min(0) < band * cell * np.sqrt(3.0)
+    return straddle | near
+
+
+def find_bounds(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """Probe the volume at cfg.coarse_resolution and return the surface's (2, 3) bounding box
+    (with margin, clipped to the volume) and the number of queries spent."""
+    vol = camera.box_bounds() if bounds is None else np.asarray(bounds, dtype=np.float64)
+    n = cfg.coarse_resolution
+    axes = [np.linspace(vol[0, a], vol[1, a], n + 1) for a in range(3)]
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    v = _eval_batched(sdf, g, cfg.batch_points).reshape(n + 1, n + 1, n + 1)
+    cell = (vol[1] - vol[0]).max() / n
+    near = _cells_to_refine(v, cell, cfg.band)
+    if not near.any():
+        return vol.copy(), g.shape[0]
+    idx = np.argwhere(near)
+    step = (vol[1] - vol[0]) / n
+    lo = vol[0] + idx.min(0) * step - cfg.bbox_margin
+    hi = vol[0] + (idx.max(0) + 1) * step + cfg.bbox_margin
+    return np.stack([np.maximum(lo, vol[0]), np.minimum(hi, vol[1])]), g.shape[0]
+
+
+def evaluate_octree(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = None,
+                    progress: ProgressFn | None = None) -> tuple[np.ndarray, np.ndarray, float, OctreeStats]:
+    """Evaluate the SDF on the final grid, coarse to fine.
+
+    Returns (values (R+1, R+1, R+1) float32, origin (3,), voxel size, stats) where R is
+    cfg.resolution rounded so that voxels are cubes covering the surface's bounding box.
+    """
+    box, probe_queries = find_bounds(sdf, cfg, bounds)
+    R = cfg.resolution
+    voxel = float((box[1] - box[0]).max() / R)
+    dims = np.minimum(np.ceil((box[1] - box[0]) / voxel).astype(int), R)  # cells per axis
+    # Level grids: the finest has `dims` cells; coarser levels halve it. Pad the finest grid up
+    # to a multiple of 2^levels so every level nests exactly.
+    levels = int(np.log2(R // cfg.coarse_resolution)) if R > cfg.coarse_resolution else 0
+    mult = 2 ** levels
+    dims_p = ((dims + mult - 1) // mult) * mult
+    centre = (box[0] + box[1]) / 2.0
+    origin = centre - dims_p * voxel / 2.0
+
+    # Level 0 (coarsest): evaluate everything.
+    n0 = dims_p // mult
+    step0 = voxel * mult
+    idx = np.stack(np.meshgrid(*[np.arange(d + 1) for d in n0], indexing="ij"), -1).reshape(-1, 3)
+    values = _eval_batched(sdf, _grid_points(origin, step0, idx), cfg.batch_points).reshape(*(n0 + 1))
+    queries = probe_queries + idx.shape[0]
+    if progress:
+        progress("octree", 1, levels + 1)
+    known = np.ones(values.shape, dtype=bool)  # grid points whose value is exact
+    offs = np.stack(np.meshgrid([0, 1, 2], [0, 1, 2], [0, 1, 2], indexing="ij"), -1).reshape(-1, 3)
+    for lvl in range(1, levels + 1):
+        coarse_cell = voxel * 2 ** (levels - lvl + 1)
+        refine = _cells_to_refine(values, coarse_cell, cfg.band)  # (n, n, n) coarse cells
+        n = np.array(values.shape) - 1
+        # Upsample the coarse level trilinearly onto the next grid (2n + 1 points per axis).
+        t = torch.from_numpy(values)[None, None]
+        fine = F.interpolate(t, size=tuple(int(2 * k + 1) for k in n), mode="trilinear",
+                             align_corners=True)[0, 0].numpy()
+        known_fine = np.zeros(fine.shape, dtype=bool)
+        known_fine[::2, ::2, ::2] = known
+        ci = np.argwhere(refine)  # (M, 3)
+        if len(ci):
+            # All 27 grid points of every refined coarse cell become exact.
+            need = np.zeros(fine.shape, dtype=bool)
+            pts = (2 * ci[:, None, :] + offs[None]).reshape(-1, 3)  # (27 M, 3)
+            need[pts[:, 0], pts[:, 1], pts[:, 2]] = True
+            todo = np.argwhere(need & ~known_fine)
+            if len(todo):
+                step = voxel * 2 ** (levels - lvl)
+                fine[todo[:, 0], todo[:, 1], todo[:, 2]] = _eval_batched(
+                    sdf, _grid_points(origin, step, todo), cfg.batch_points)
+                queries += len(todo)
+            known_fine |= need
+        values, known = fine, known_fine
+        if progress:
+            progress("octree", lvl + 1, levels + 1)
+    dense = int(np.prod(dims_p + 1))
+    stats = OctreeStats(queries=int(queries), dense_queries=dense, levels=levels + 1,
+                        bounds=np.stack([origin, origin + dims_p * voxel]))
+    return values.astype(np.float32), origin, voxel, stats
+
+
+def extract_mesh(sdf: SdfFn, cfg: MeshConfig = MeshConfig(), bounds: np.ndarray | None = None,
+                 progress: ProgressFn | None = None) -> Mesh:
+    """SDF -> triangle mesh at level 0 via the octree and scikit-image's marching cubes.
+
+    Returns an empty mesh (0 vertices) when the SDF has no zero crossing in the volume.
+    """
+    from skimage.measure import marching_cubes
+
+    values, origin, voxel, stats = evaluate_octree(sdf, cfg, bounds, progress)
+    if not (values.min() < 0 < values.max()):
+        return Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64), stats)
+    verts, faces, _normals, _ = marching_cubes(values, level=0.0, spacing=(voxel,) * 3)
+    verts = (verts + origin[None]).astype(np.float32)
+    # skimage orients faces for increasing values = outside; flip to counter-clockwise outward.
+    faces = faces[:, ::-1].astype(np.int64)
+    return Mesh(verts, np.ascontiguousarray(faces), stats)
+
+
+def dense_grid(sdf: SdfFn, bounds: np.ndarray, resolution: int, batch: int = 64 ** 3) -> tuple[np.ndarray, float]:
+    """Reference: evaluate the SDF on every point of a dense grid (tests, benchmarks)."""
+    voxel = float((bounds[1] - bounds[0]).max() / resolution)
+    dims = np.round((bounds[1] - bounds[0]) / voxel).astype(int)
+    axes = [bounds[0, a] + np.arange(dims[a] + 1) * voxel for a in range(3)]
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    return _eval_batched(sdf, g, batch).reshape(*(dims + 1)), voxel

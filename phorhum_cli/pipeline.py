@@ -1,0 +1,227 @@
+"""reconstruct: load -> detect/crop -> encode -> octree mesh -> colour -> (bake) -> write.
+
+The command line (``phorhum reconstruct``) is a thin layer over :func:`reconstruct`.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from .config import MeshConfig
+from .errors import OutputError
+
+log = logging.getLogger(__name__)
+ProgressFn = Callable[[str, int, int], None]
+
+RESULT_FORMAT = "phorhum-result/1"
+LIGHT_FORMAT = "phorhum-light/1"
+
+
+@dataclass
+class Reconstruction:
+    """A reconstructed person, in the camera frame of :mod:`phorhum_cli.camera`."""
+
+    vertices: np.ndarray
+    """(V, 3) float32 metres."""
+    faces: np.ndarray
+    """(F, 3) int64, counter-clockwise seen from outside."""
+    albedo: np.ndarray
+    """(V, 3) float32 in [0, 1]: unshaded surface colour a."""
+    normals: np.ndarray
+    """(V, 3) float32 unit: n = grad d / |grad d|."""
+    shading: np.ndarray
+    """(V, 3) float32 >= 0: s(n, l)."""
+    shaded: np.ndarray
+    """(V, 3) float32 in [0, 1]: a * s, clipped."""
+    code: np.ndarray
+    """(L,) float32 illumination code l of the input image."""
+    image: np.ndarray
+    """(S, S, 3) uint8: the square crop the network saw."""
+    timings: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
+
+
+def _batched_query(model, enc, points: np.ndarray, device, batch: int, normals: bool = False):
+    outs = []
+    for i in range(0, len(points), batch):
+        p = torch.from_numpy(points[i:i + batch]).float().to(device)[None]  # (1, n, 3)
+        if normals:
+            sdf, alb, grad = model.query_with_normals(enc, p)
+            outs.append((alb[0].detach().cpu().numpy(), grad[0].detach().cpu().numpy()))
+        else:
+            with torch.no_grad():
+                outs.append(model.query_sdf(enc, p)[0].cpu().numpy())
+    if normals:
+        return np.concatenate([o[0] for o in outs]), np.concatenate([o[1] for o in outs])
+    return np.concatenate(outs)
+
+
+def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshConfig(),
+                      device: str | torch.device = "cpu", progress: ProgressFn | None = None) -> Reconstruction:
+    """Reconstruct one square, person-centred crop (S, S, 3) uint8 into a coloured mesh."""
+    from .geometry.octree import extract_mesh
+    from .io.images import square_resize
+
+    device = torch.device(device)
+    model = model.to(device).eval()
+    size = model.cfg.image_size
+    crop = square_resize(image_rgb, size) if image_rgb.shape[:2] != (size, size) else image_rgb
+    t0 = time.perf_counter()
+    x = torch.from_numpy(crop).float().div(255.0).permute(2, 0, 1)[None].to(device)  # (1, 3, S, S)
+    with torch.no_grad():
+        enc = model.encode(x)
+    t1 = time.perf_counter()
+
+    def sdf(points: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            p = torch.from_numpy(points).to(device)[None]  # (1, N, 3)
+            return model.query_sdf(enc, p)[0].float().cpu().numpy()
+
+    mesh = extract_mesh(sdf, mesh_cfg, progress=progress)
+    t2 = time.perf_counter()
+    V = len(mesh.vertices)
+    if V:
+        albedo, grad = _batched_query(model, enc, mesh.vertices, device, 65536, normals=True)
+        nrm = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-8)
+        with torch.no_grad():
+            s = model.shade(torch.from_numpy(nrm).float().to(device)[None], enc.code)[0].cpu().numpy()
+    else:
+        albedo = np.zeros((0, 3), np.float32)
+        nrm = np.zeros((0, 3), np.float32)
+        s = np.zeros((0, 3), np.float32)
+    t3 = time.perf_counter()
+    return Reconstruction(
+        vertices=mesh.vertices, faces=mesh.faces, albedo=albedo.astype(np.float32),
+        normals=nrm.astype(np.float32), shading=s.astype(np.float32),
+        shaded=np.clip(albedo * s, 0.0, 1.0).astype(np.float32),
+        code=enc.code[0].detach().cpu().numpy().astype(np.float32), image=crop,
+        timings={"encode_s": t1 - t0, "octree_s": t2 - t1, "colour_s": t3 - t2},
+        stats={"queries": mesh.stats.queries, "dense_queries": mesh.stats.dense_queries,
+               "query_fraction": mesh.stats.fraction, "vertices": V, "faces": int(len(mesh.faces))},
+    )
+
+
+def render_previews(rec: Reconstruction, size: int = 512) -> dict[str, np.ndarray]:
+    """Front and back renders of normals, albedo and shaded colour: name -> (H, W, 3) float."""
+    from .render.mesh_render import normals_to_rgb, render_mesh, turn_around
+
+    out = {}
+    if len(rec.faces) == 0:
+        return out
+    back_v = turn_around(rec.vertices)
+    back_n = rec.normals * np.array([-1.0, 1.0, -1.0], np.float32)  # normals turn with the mesh
+    vals = {"normals": (normals_to_rgb(rec.normals), normals_to_rgb(back_n)),
+            "albedo": (rec.albedo, rec.albedo), "shaded": (rec.shaded, rec.shaded)}
+    for side, verts, k in (("front", rec.vertices, 0), ("back", back_v, 1)):
+        stacked = np.concatenate([vals["normals"][k], vals["albedo"][k], vals["shaded"][k]], axis=1)
+        img, mask = render_mesh(verts, rec.faces, stacked, size, size)
+        for j, name in enumerate(("normals", "albedo", "shaded")):
+            rgb = img[..., 3 * j:3 * j + 3]
+            rgb[~mask] = 1.0  # white background
+            out[f"{side}_{name}"] = rgb
+    return out
+
+
+def find_person_crop(image: np.ndarray, name: str):
+    """Detection seam: the person's square crop, framed like the training renders.
+
+    Returns (crop (S, S, 3) uint8, crop info dict or None).
+    """
+    from .detect import crop_person  # raises NoPersonError naming the file
+
+    res = crop_person(image, name=name)
+    return res.crop, {"box": [float(v) for v in res.box], "transform": res.transform}
+
+
+def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint: str | Path | None = None,
+                resolution: int = 256, device: str = "auto", fmt: str = "glb", detect: bool = True,
+                texture: bool = False, texture_size: int = 2048, overwrite: bool = False,
+                progress: ProgressFn | None = None, model=None) -> dict:
+    """Reconstruct ``image_path`` into ``out_dir/<stem>/``; return the result record (result.json).
+
+    Everything is written into a temporary folder next to the target and renamed at the end,
+    so a failure leaves no partial output. An existing result folder is kept unless
+    ``overwrite``.
+    """
+    from .io.checkpoints import load_model, resolve_device
+    from .io.images import check_writable_dir, load_image, save_png
+    from .io.meshes import FORMATS, camera_to_upright, write_mesh
+
+    from .errors import ConfigError
+
+    if fmt not in FORMATS:
+        raise ConfigError(f"--format {fmt!r} is not supported; use one of {', '.join(FORMATS)}")
+    mesh_cfg = MeshConfig(resolution=resolution)
+    image_path = Path(image_path)
+    image = load_image(image_path)
+    out_root = check_writable_dir(out_dir)
+    target = out_root / image_path.stem
+    if target.exists() and not overwrite:
+        raise OutputError(f"{target} already exists; pass --overwrite to replace it or choose another --out")
+    dev = resolve_device(device)
+    if model is None:
+        model = load_model(checkpoint, dev)
+    crop_info = None
+    if detect:
+        crop, crop_info = find_person_crop(image, name=str(image_path))
+    else:
+        crop = image
+    rec = reconstruct_image(model, crop, mesh_cfg, dev, progress)
+    if len(rec.faces) == 0:
+        from .errors import PhorhumError
+        raise PhorhumError(f"{image_path}: the network found no surface in the volume; "
+                           "check that the photo shows a person (or try without --no-detect)")
+
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=out_root))
+    try:
+        files = {}
+        save_png(tmp / "input.png", rec.image)
+        files["input"] = "input.png"
+        up, offset = camera_to_upright(rec.vertices)
+        write_mesh(tmp / f"mesh_albedo.{fmt}", up, rec.faces, rec.albedo)
+        write_mesh(tmp / f"mesh_shaded.{fmt}", up, rec.faces, rec.shaded)
+        files["mesh_albedo"], files["mesh_shaded"] = f"mesh_albedo.{fmt}", f"mesh_shaded.{fmt}"
+        np.savez(tmp / "surface.npz", vertices=rec.vertices, faces=rec.faces.astype(np.int32),
+                 albedo=rec.albedo, normals=rec.normals, shading=rec.shading, code=rec.code)
+        files["surface"] = "surface.npz"
+        light = {"format": LIGHT_FORMAT, "code": [float(v) for v in rec.code], "sh9": None,
+                 "source": str(image_path)}
+        (tmp / "light.json").write_text(json.dumps(light, indent=1))
+        files["light"] = "light.json"
+        t = time.perf_counter()
+        for name, img in render_previews(rec).items():
+            save_png(tmp / f"preview_{name}.png", img)
+            files[f"preview_{name}"] = f"preview_{name}.png"
+        rec.timings["preview_s"] = time.perf_counter() - t
+        record = {"format": RESULT_FORMAT, "image": str(image_path),
+                  "checkpoint": None if checkpoint is None else str(checkpoint),
+                  "resolution": resolution, "files": files, "crop": crop_info,
+                  "upright_offset": [float(v) for v in offset],
+                  "upright_note": "meshes are Y-up: upright = diag(1,-1,-1) @ camera + offset; surface.npz is in the camera frame",
+                  "timings": rec.timings, "stats": rec.stats}
+        (tmp / "result.json").write_text(json.dumps(record, indent=1))
+        if texture:
+            from .texture import bake_result_dir
+            t = time.perf_counter()
+            baked = bake_result_dir(tmp, size=texture_size, device=dev, progress=progress, model=model)
+            record["files"].update({k: Path(v).name for k, v in baked.items()})
+            record["timings"]["bake_s"] = time.perf_counter() - t
+            (tmp / "result.json").write_text(json.dumps(record, indent=1))
+        if target.exists():
+            shutil.rmtree(target)
+        os.replace(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    record["out_dir"] = str(target)
+    return record

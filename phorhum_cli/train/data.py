@@ -1,0 +1,242 @@
+"""Training data: reads a ``phorhum-synth/1`` folder and draws each example's supervision.
+
+Every random draw of an example (which surface / near / uniform samples, patch positions and
+strides, shading pixels) comes from a generator seeded by (seed, step, index), and the order
+of examples from a permutation seeded by (seed, epoch). A run resumed at step s therefore
+sees exactly the data it would have seen without the interruption.
+
+An unreadable example is logged (path + reason), replaced by the next readable one, and
+counted in the batch's ``skipped`` field.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset, Sampler
+
+from .. import camera
+from ..errors import DatasetError
+from .config import TrainConfig
+
+log = logging.getLogger(__name__)
+
+FORMAT = "phorhum-synth/1"
+REQUIRED = ("image", "albedo_front", "albedo_back", "normal_front", "mask", "surface_points",
+            "surface_normals", "surface_albedo", "near_points", "near_inside", "near_albedo",
+            "uniform_points", "uniform_inside")
+
+
+def list_examples(folder: Path) -> tuple[dict, list[Path]]:
+    """(dataset.json contents, sorted example paths) of a dataset folder."""
+    folder = Path(folder)
+    meta_path = folder / "dataset.json"
+    if not meta_path.is_file():
+        raise DatasetError(f"{folder} is not a phorhum dataset (no dataset.json); make one with `phorhum synth`")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{meta_path} is corrupt ({exc}); regenerate the dataset") from None
+    if meta.get("format") != FORMAT:
+        raise DatasetError(f"{meta_path} has format {meta.get('format')!r}, expected {FORMAT!r}")
+    paths = sorted(folder.glob("shard-*/ex-*.npz"))
+    if not paths:
+        raise DatasetError(f"{folder} holds no examples (shard-*/ex-*.npz); is the synth run finished?")
+    return meta, paths
+
+
+def _pick(rng: np.random.Generator, n_have: int, n_want: int) -> np.ndarray:
+    if n_have >= n_want:
+        return rng.choice(n_have, n_want, replace=False)
+    return rng.integers(0, n_have, n_want)
+
+
+def _resize_area(img: np.ndarray, size: int) -> np.ndarray:
+    import cv2
+
+    if img.shape[0] == size and img.shape[1] == size:
+        return img
+    interp = cv2.INTER_AREA if img.shape[0] > size else cv2.INTER_LINEAR
+    return cv2.resize(img, (size, size), interpolation=interp)
+
+
+class SynthTrainDataset(Dataset):
+    """Indexed by ``(step, example index)`` pairs; gives one example's tensors as a dict.
+
+    Keys and shapes (R = dataset resolution, S = image_size, P = patch size, Q = n_patches):
+      image (3, S, S) float [0, 1]; surface_points/normals/albedo (Ns, 3); near_points (Nn, 3),
+      near_inside (Nn,), near_albedo (Nn, 3); uniform_points (Nu, 3), uniform_inside (Nu,);
+      patch_uv (Q*P*P, 2) NDC; patch_mask (Q*P*P,); patch_albedo_front/back, patch_rgb (Q*P*P, 3);
+      patch_valid (Q,); shade_normal/albedo/rgb (Ns_px, 3), shade_valid (); skipped () int.
+    """
+
+    def __init__(self, folder: Path, cfg: TrainConfig, image_size: int) -> None:
+        self.folder = Path(folder)
+        self.meta, self.paths = list_examples(self.folder)
+        self.cfg = cfg
+        self.image_size = image_size
+        self._bad: set[int] = set()
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def _load(self, i: int) -> dict[str, np.ndarray]:
+        with np.load(self.paths[i], allow_pickle=False) as z:
+            missing = [k for k in REQUIRED if k not in z.files]
+            if missing:
+                raise KeyError(f"missing arrays {missing}")
+            return {k: z[k] for k in REQUIRED}
+
+    def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
+        step, idx = key
+        skipped = 0
+        for attempt in range(len(self.paths)):
+            i = (idx + attempt) % len(self.paths)
+            if i in self._bad:
+                skipped += 1
+                continue
+            try:
+                raw = self._load(i)
+                item = self._draw(raw, np.random.default_rng([self.cfg.seed, step, i]))
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, IndexError) as exc:
+                self._bad.add(i)
+                log.warning("skipping corrupt example %s: %s", self.paths[i], exc)
+                skipped += 1
+                continue
+            item["skipped"] = torch.tensor(skipped)
+            return item
+        raise DatasetError(f"no readable example in {self.folder}; regenerate the dataset")
+
+    def _draw(self, z: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        cfg = self.cfg
+        f32 = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))  # noqa: E731
+        img = z["image"]
+        R = img.shape[0]
+        if img.ndim != 3 or img.shape[2] != 3 or img.shape[1] != R:
+            raise ValueError(f"image has shape {img.shape}, expected (R, R, 3)")
+        out: dict[str, torch.Tensor] = {}
+        out["image"] = f32(_resize_area(img, self.image_size)).permute(2, 0, 1) / 255.0
+
+        s = _pick(rng, len(z["surface_points"]), cfg.n_surface)
+        out["surface_points"] = f32(z["surface_points"][s])
+        out["surface_normals"] = f32(z["surface_normals"][s])
+        out["surface_albedo"] = f32(z["surface_albedo"][s])
+        n = _pick(rng, len(z["near_points"]), cfg.n_near)
+        out["near_points"] = f32(z["near_points"][n])
+        out["near_inside"] = f32(z["near_inside"][n])
+        out["near_albedo"] = f32(z["near_albedo"][n])
+        u = _pick(rng, len(z["uniform_points"]), cfg.n_uniform)
+        out["uniform_points"] = f32(z["uniform_points"][u])
+        out["uniform_inside"] = f32(z["uniform_inside"][u])
+
+        mask = z["mask"].astype(bool)
+        rgb = z["image"].astype(np.float32) / 255.0
+        alb_f = z["albedo_front"].astype(np.float32) / 255.0
+        alb_b = z["albedo_back"].astype(np.float32) / 255.0
+        uu, vv = camera.pixel_ndc(R, R)
+
+        # Patches: P x P pixels with step 1..max_stride+1; background-only patches redrawn.
+        P = cfg.patch_size
+        rows_all, cols_all, valid = [], [], []
+        for _ in range(cfg.n_patches):
+            ok = False
+            for _try in range(16):
+                step = int(rng.integers(0, cfg.max_patch_stride + 1)) + 1
+                while (P - 1) * step + 1 > R and step > 1:
+                    step -= 1
+                span = (P - 1) * step + 1
+                if span > R:
+                    raise ValueError(f"image resolution {R} is smaller than patch_size {P}")
+                r0, c0 = (int(v) for v in rng.integers(0, R - span + 1, 2))
+                rows = r0 + step * np.arange(P)
+                cols = c0 + step * np.arange(P)
+                if mask[np.ix_(rows, cols)].any():
+                    ok = True
+                    break
+            rows_all.append(rows)
+            cols_all.append(cols)
+            valid.append(ok)
+        ii = np.stack([np.repeat(r, P) for r in rows_all]).reshape(-1)  # (Q*P*P,)
+        jj = np.stack([np.tile(c, P) for c in cols_all]).reshape(-1)
+        out["patch_uv"] = f32(np.stack([uu[ii, jj], vv[ii, jj]], axis=-1))
+        out["patch_mask"] = f32(mask[ii, jj])
+        out["patch_albedo_front"] = f32(alb_f[ii, jj])
+        out["patch_albedo_back"] = f32(alb_b[ii, jj])
+        out["patch_rgb"] = f32(rgb[ii, jj])
+        out["patch_valid"] = torch.tensor(valid, dtype=torch.float32)
+
+        # Shading pixels (L_s): a random subset of the foreground.
+        fg_i, fg_j = np.nonzero(mask)
+        k = max(cfg.n_shading_pixels, 1)
+        if len(fg_i):
+            sel = _pick(rng, len(fg_i), k)
+            pi, pj = fg_i[sel], fg_j[sel]
+            nrm = z["normal_front"][pi, pj].astype(np.float32)
+            out["shade_valid"] = torch.tensor(1.0)
+        else:
+            pi = pj = np.zeros(k, dtype=np.int64)
+            nrm = np.zeros((k, 3), np.float32)
+            nrm[:, 2] = -1.0
+            out["shade_valid"] = torch.tensor(0.0)
+        out["shade_normal"] = f32(nrm)
+        out["shade_albedo"] = f32(alb_f[pi, pj])
+        out["shade_rgb"] = f32(rgb[pi, pj])
+        return out
+
+
+class StepBatchSampler(Sampler):
+    """Yields, for steps start..end-1, this rank's list of ``(step, example index)`` pairs.
+
+    The global batch of a step is a contiguous slice of a (seed, epoch)-seeded permutation,
+    split across ranks like ``DistributedSampler`` (rank r takes every world-th entry), so the
+    sequence depends only on the step, not on where a run was resumed.
+    """
+
+    def __init__(self, n_examples: int, batch_size: int, start: int, end: int, seed: int,
+                 rank: int = 0, world: int = 1) -> None:
+        self.n, self.bs, self.start, self.end = n_examples, batch_size, start, end
+        self.seed, self.rank, self.world = seed, rank, world
+        self.per_step = batch_size * world
+
+    def indices(self, step: int) -> list[int]:
+        """Example indices this rank trains on at ``step``."""
+        steps_per_epoch = max(self.n // self.per_step, 1)
+        epoch, pos = divmod(step, steps_per_epoch)
+        perm = np.random.default_rng([self.seed, 7919, epoch]).permutation(self.n)
+        if self.n < self.per_step:  # fewer examples than a global batch: tile them
+            perm = np.resize(perm, self.per_step)
+            pos = 0
+        glob = perm[pos * self.per_step:(pos + 1) * self.per_step]
+        return [int(i) for i in glob[self.rank::self.world]]
+
+    def __iter__(self):
+        for s in range(self.start, self.end):
+            yield [(s, i) for i in self.indices(s)]
+
+    def __len__(self) -> int:
+        return max(self.end - self.start, 0)
+
+
+def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """Stack example dicts into batch tensors (B, ...); ``skipped`` summed."""
+    out = {k: torch.stack([it[k] for it in items]) for k in items[0] if k != "skipped"}
+    out["skipped"] = torch.stack([it["skipped"] for it in items]).sum()
+    return out
+
+
+def load_val_example(folder: Path, image_size: int) -> dict[str, np.ndarray] | None:
+    """The first readable example (for validation renders), or None."""
+    _, paths = list_examples(folder)
+    for p in paths[:8]:
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                ex = {k: z[k] for k in ("image", "albedo_front", "albedo_back", "normal_front", "mask")}
+            ex["image_in"] = _resize_area(ex["image"], image_size)
+            return ex
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            continue
+    return None
