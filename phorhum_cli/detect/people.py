@@ -45,6 +45,11 @@ class Person:
 
 
 def _mp():
+    import os
+
+    # MediaPipe's C++ side logs through glog/absl to stderr; keep it to errors.
+    os.environ.setdefault("GLOG_minloglevel", "2")
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     import mediapipe as mp  # heavy: only when detecting
 
     return mp

@@ -1,0 +1,127 @@
+"""Detection on real photos and training-like framing of a generated subject."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from phorhum_cli import camera
+from phorhum_cli.detect import Person, crop_from_person, crop_person
+from phorhum_cli.errors import NoPersonError
+
+PHOTOS = Path("/work/shared/photos")
+REPO_EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def _photo(name: str) -> Path:
+    for d in (REPO_EXAMPLES, PHOTOS):
+        if (d / name).exists():
+            return d / name
+    pytest.skip(f"{name} not available")
+
+
+def _iou(a, b) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    area = lambda r: (r[2] - r[0]) * (r[3] - r[1])  # noqa: E731
+    return inter / (area(a) + area(b) - inter)
+
+
+def _box(mask: np.ndarray):
+    ys, xs = np.nonzero(mask)
+    return xs.min(), ys.min(), xs.max() + 1, ys.max() + 1
+
+
+def test_finds_person_in_pifu_photo_with_true_box():
+    from phorhum_cli.io.images import load_image
+
+    img = load_image(_photo("pifu_ryota.png"))
+    true = _box(load_image(_photo("pifu_ryota_mask.png"))[..., 0] > 127)
+    r = crop_person(img, name="pifu_ryota.png")
+    assert _iou(r.box, true) >= 0.7
+    assert not r.partial
+    assert r.crop.shape == (512, 512, 3) and r.crop.dtype == np.uint8
+    # The crop's silhouette fills the training share of the height, centred.
+    cb = _box(r.mask > 0.5)
+    assert abs((cb[3] - cb[1]) / 512 - camera.SUBJECT_HEIGHT_FRACTION) < 0.05
+    assert abs(0.5 * (cb[1] + cb[3]) / 512 - 0.5) < 0.05
+    # transform maps the original box onto the crop box.
+    s, (ox, oy) = r.transform["scale"], r.transform["offset"]
+    mapped = (r.box[0] * s + ox, r.box[1] * s + oy, r.box[2] * s + ox, r.box[3] * s + oy)
+    assert _iou(mapped, cb) > 0.9
+
+
+def test_finds_astronaut_upper_body_and_estimates_full_height():
+    from phorhum_cli.io.images import load_image
+
+    img = load_image(_photo("skimage_astronaut.png"))
+    r = crop_person(img, name="astronaut")
+    x0, y0, x1, y1 = r.box
+    assert x1 - x0 > 150 and y1 - y0 > 300  # she fills most of the photo
+    assert r.partial and r.full_height > 1.5 * (y1 - y0)
+    # Her head top sits where a full-height person's would: the top margin of training.
+    top = y0 * r.transform["scale"] + r.transform["offset"][1]
+    assert abs(top / 512 - 0.5 * (1 - camera.SUBJECT_HEIGHT_FRACTION)) < 0.02
+
+
+def test_no_person_raises_naming_file():
+    img = np.full((200, 200, 3), 200, np.uint8)
+    with pytest.raises(NoPersonError, match="blank.png"):
+        crop_person(img, name="blank.png")
+
+
+def _humanoid(height: float = 1.75):
+    """Boxes for legs, torso, arms and a sphere head; feet at y = +height/2 (y points down)."""
+    import trimesh
+
+    h = height
+    parts = [
+        trimesh.creation.box([0.14, 0.47 * h, 0.16]).apply_translation([-0.09, 0.5 * h - 0.235 * h, 0]),
+        trimesh.creation.box([0.14, 0.47 * h, 0.16]).apply_translation([0.09, 0.5 * h - 0.235 * h, 0]),
+        trimesh.creation.box([0.38, 0.36 * h, 0.22]).apply_translation([0, 0.5 * h - 0.47 * h - 0.18 * h, 0]),
+        trimesh.creation.box([0.09, 0.34 * h, 0.1]).apply_translation([-0.25, 0.5 * h - 0.64 * h, 0]),
+        trimesh.creation.box([0.09, 0.34 * h, 0.1]).apply_translation([0.25, 0.5 * h - 0.64 * h, 0]),
+        trimesh.creation.icosphere(3, radius=0.085 * h).apply_translation([0, -0.5 * h + 0.085 * h, 0]),
+    ]
+    return trimesh.util.concatenate(parts)
+
+
+def test_generated_subject_at_training_distance_fills_training_share():
+    from phorhum_cli.render.mesh_render import render_mesh
+
+    m = _humanoid().apply_translation([0, 0, camera.SUBJECT_DISTANCE])
+    _, mask = render_mesh(m.vertices, m.faces, np.ones((len(m.vertices), 3)), 256, 256)
+    b = _box(mask)
+    assert abs((b[3] - b[1]) / 256 - camera.SUBJECT_HEIGHT_FRACTION) < 0.05
+
+
+def test_crop_of_off_centre_subject_places_it_like_training():
+    from phorhum_cli.render.mesh_render import render_mesh
+
+    # Farther and to the side in a wide photo: the crop must undo both.
+    m = _humanoid().apply_translation([0.6, -0.1, 4.5])
+    col, mask = render_mesh(m.vertices, m.faces, np.full((len(m.vertices), 3), 0.6), 300, 480)
+    img = np.where(mask[..., None], col * 255, 30).astype(np.uint8)
+    person = Person(box=tuple(float(v) for v in _box(mask)), score=1.0, mask=mask.astype(np.float32),
+                    method="test")
+    r = crop_from_person(img, person, size=256)
+    cb = _box(r.mask > 0.5)
+    assert abs((cb[3] - cb[1]) / 256 - camera.SUBJECT_HEIGHT_FRACTION) < 0.05
+    assert abs(0.5 * (cb[0] + cb[2]) / 256 - 0.5) < 0.03
+    assert abs(0.5 * (cb[1] + cb[3]) / 256 - 0.5) < 0.03
+    # Padding uses the photo's background colour, not black or white.
+    assert abs(int(r.crop[0, 0, 0]) - 30) <= 2
+
+
+def test_all_finds_two_people_side_by_side():
+    from phorhum_cli.detect import crop_people
+    from phorhum_cli.io.images import load_image
+
+    one = load_image(_photo("pifu_ryota.png"))
+    two = np.concatenate([one, one[:, ::-1]], axis=1)  # (512, 1024, 3)
+    res = crop_people(two, name="pair", all_people=True)
+    assert len(res) == 2
+    centres = sorted(0.5 * (r.box[0] + r.box[2]) for r in res)
+    assert centres[0] < 512 < centres[1]
