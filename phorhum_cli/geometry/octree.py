@@ -172,8 +172,9 @@ def extract_mesh(sdf: SdfFn, cfg: MeshConfig = MeshConfig(), bounds: np.ndarray 
         return Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64), stats)
     verts, faces, _normals, _ = marching_cubes(values, level=0.0, spacing=(voxel,) * 3)
     verts = (verts + origin[None]).astype(np.float32)
-    # skimage orients faces for increasing values = outside; flip to counter-clockwise outward.
-    faces = faces[:, ::-1].astype(np.int64)
+    # skimage's default (gradient_direction="descent") already winds faces counter-clockwise
+    # seen from outside for an SDF that is positive outside; the sphere test checks it.
+    faces = faces.astype(np.int64)
     return Mesh(verts, np.ascontiguousarray(faces), stats)
 
 

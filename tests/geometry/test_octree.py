@@ -1,0 +1,81 @@
+"""Octree extraction equals dense-grid marching cubes on analytic SDFs, at a fraction of the cost."""
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+from skimage.measure import marching_cubes
+
+from phorhum_cli import camera
+from phorhum_cli.config import MeshConfig
+from phorhum_cli.geometry.octree import dense_grid, extract_mesh
+
+C = np.array(camera.BOX_CENTER)
+
+
+def sphere(p):
+    return (np.linalg.norm(p - C, axis=1) - 0.45).astype(np.float32)
+
+
+def torus(p):
+    q = p - C
+    r_xz = np.sqrt(q[:, 0] ** 2 + q[:, 2] ** 2) - 0.5
+    return (np.sqrt(r_xz ** 2 + q[:, 1] ** 2) - 0.15).astype(np.float32)
+
+
+def _capsule(p, a, b, r):
+    pa, ba = p - a, b - a
+    h = np.clip((pa @ ba) / (ba @ ba), 0, 1)
+    return np.linalg.norm(pa - h[:, None] * ba, axis=1) - r
+
+
+def person(p):
+    """Union of capsules shaped like a standing person (y down, metres)."""
+    c = C
+    parts = [
+        (c + [0, -0.75, 0], c + [0, -0.72, 0], 0.11),  # head
+        (c + [0, -0.55, 0], c + [0, 0.05, 0], 0.17),  # torso
+        (c + [-0.2, -0.5, 0], c + [-0.45, 0.0, 0.05], 0.05),  # arms
+        (c + [0.2, -0.5, 0], c + [0.45, 0.0, 0.05], 0.05),
+        (c + [-0.1, 0.05, 0], c + [-0.15, 0.85, 0], 0.07),  # legs
+        (c + [0.1, 0.05, 0], c + [0.15, 0.85, 0], 0.07),
+    ]
+    return np.min([_capsule(p, np.array(a), np.array(b), r) for a, b, r in parts], axis=0).astype(np.float32)
+
+
+@pytest.mark.parametrize("sdf,res", [(sphere, 128), (torus, 128), (person, 128), (person, 256)])
+def test_octree_equals_dense(sdf, res):
+    mesh = extract_mesh(sdf, MeshConfig(resolution=res, coarse_resolution=16))
+    vals, vox = dense_grid(sdf, mesh.stats.bounds, res)
+    v, f, _, _ = marching_cubes(vals, 0.0, spacing=(vox,) * 3)
+    v = v + mesh.stats.bounds[0]
+    assert len(mesh.vertices) == len(v)
+    assert len(mesh.faces) == len(f)
+    d1 = cKDTree(v).query(mesh.vertices)[0].max()
+    d2 = cKDTree(mesh.vertices).query(v)[0].max()
+    assert max(d1, d2) <= vox
+    # a small fraction of the dense grid's points
+    limit = {128: 0.25, 256: 0.12}[res]
+    assert mesh.stats.fraction < limit, mesh.stats.fraction
+
+
+def test_sphere_radius_and_orientation():
+    mesh = extract_mesh(sphere, MeshConfig(resolution=64, coarse_resolution=16))
+    r = np.linalg.norm(mesh.vertices - C, axis=1)
+    assert abs(r.mean() - 0.45) < 0.005
+    import trimesh
+
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces)
+    # outward faces: positive volume, normals point away from the centre
+    assert tm.volume > 0
+    assert abs(tm.volume - 4 / 3 * np.pi * 0.45 ** 3) / (4 / 3 * np.pi * 0.45 ** 3) < 0.02
+
+
+def test_empty_volume_gives_empty_mesh():
+    mesh = extract_mesh(lambda p: np.ones(len(p), np.float32), MeshConfig(resolution=32, coarse_resolution=8))
+    assert len(mesh.vertices) == 0 and len(mesh.faces) == 0
+
+
+def test_resolution_must_be_power_of_two():
+    from phorhum_cli.errors import ConfigError
+
+    with pytest.raises(ConfigError):
+        MeshConfig(resolution=200)
