@@ -1,0 +1,69 @@
+"""`phorhum train --data DIR --out RUN`: train a PHORHUM network on a synth dataset.
+
+Several GPUs / nodes: ``torchrun --nproc_per_node N -m phorhum_cli train --data DIR --out RUN``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    app.command("train")(train)
+
+
+def train(
+    data: Path = typer.Option(..., "--data", exists=True, file_okay=False, help="Dataset folder written by `phorhum synth` (holds dataset.json)."),
+    out: Path = typer.Option(..., "--out", help="Run folder: checkpoints, log.csv, val/ renders."),
+    config: str = typer.Option("small", "--config", help="Model + training preset: tiny, small or paper."),
+    steps: Optional[int] = typer.Option(None, "--steps", help="Total optimiser steps (default: the preset's)."),
+    batch_size: Optional[int] = typer.Option(None, "--batch-size", help="Examples per step and per process."),
+    resume: bool = typer.Option(False, "--resume", help="Continue RUN from its last checkpoint, bit for bit."),
+    checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="Write RUN/last + RUN/state every K steps."),
+    val_every: Optional[int] = typer.Option(None, "--val-every", help="Validation render every M steps (0 = never)."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N (torchrun: one GPU per process)."),
+    vgg_weights: Optional[Path] = typer.Option(None, "--vgg-weights", exists=True, dir_okay=False, help="VGG16 .safetensors for the perceptual loss (default: 1 - SSIM)."),
+    workers: int = typer.Option(2, "--workers", min=0, help="Data loading processes."),
+    init: Optional[Path] = typer.Option(None, "--init", exists=True, dir_okay=False, help="Start from these weights (.safetensors) instead of a fresh network."),
+    lr: Optional[float] = typer.Option(None, "--lr", help="Initial learning rate (default: the preset's)."),
+) -> None:
+    """Train on DIR, writing RUN/last.safetensors (use with --checkpoint), RUN/log.csv and RUN/val/."""
+    import logging
+    import os
+
+    from rich.logging import RichHandler
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from ..config import ModelConfig
+    from ..io.checkpoints import resolve_device
+    from ..train.config import TrainConfig
+    from ..train.trainer import train as run
+    from .common import console
+
+    rank = int(os.environ.get("RANK", "0"))
+    logging.basicConfig(level=logging.INFO if rank == 0 else logging.WARNING, format="%(message)s",
+                        handlers=[RichHandler(console=console, show_path=False)], force=True)
+    model_cfg = ModelConfig.preset(config)
+    changes = {k: v for k, v in dict(steps=steps, batch_size=batch_size, checkpoint_every=checkpoint_every,
+                                     val_every=val_every, lr=lr).items() if v is not None}
+    train_cfg = TrainConfig.preset(config).replace(**changes)
+    dev = resolve_device(device)
+
+    if rank != 0:
+        run(data, out, model_cfg, train_cfg, dev, resume=resume, vgg_weights=vgg_weights, workers=workers, init=init)
+        return
+    progress = Progress(TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                        TimeElapsedColumn(), TimeRemainingColumn(), console=console)
+    with progress:
+        task = progress.add_task("train", total=train_cfg.steps, info="")
+
+        def cb(done: int, total: int, row: dict[str, float]) -> None:
+            info = f"loss {row['total']:.4f}  acc {row['acc_uniform']:.3f}  {row['sec_per_step']:.2f}s/step"
+            progress.update(task, completed=done, total=total, info=info)
+
+        last = run(data, out, model_cfg, train_cfg, dev, resume=resume, vgg_weights=vgg_weights,
+                   workers=workers, init=init, progress=cb)
+    console.print(f"trained to step {int(last['step'])}: loss {last.get('total', float('nan')):.4f}; "
+                  f"weights in {out / 'last.safetensors'}")
