@@ -1,0 +1,79 @@
+"""`phorhum evaluate`: score checkpoints on a generated test set or a user's scan (paper Table 2)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    app.command("evaluate")(evaluate)
+
+
+def evaluate(
+    data: Optional[Path] = typer.Option(None, "--data", "-d", help="Test set folder written by `phorhum synth`."),
+    scan: Optional[Path] = typer.Option(None, "--scan", help="A textured or vertex-coloured scan (OBJ, PLY, GLB) to render and evaluate on, instead of --data."),
+    scan_unit: str = typer.Option("m", "--scan-unit", help="Length unit of the scan file: m, cm or mm."),
+    scan_up: str = typer.Option("y", "--scan-up", help="Up axis of the scan file: y, z, -y, -z, x, -x."),
+    scan_yaws: str = typer.Option("0,90,180,270", "--scan-yaws", help="Comma-separated yaws (degrees) to render the scan at."),
+    render_size: int = typer.Option(256, "--render-size", help="Pixel size of the scan renders."),
+    checkpoint: Optional[List[Path]] = typer.Option(None, "--checkpoint", "-c", help="Model .safetensors file; repeat for an ablation table (default: the shipped weights)."),
+    resolution: int = typer.Option(256, "--resolution", "-r", help="Marching-cubes resolution of the reconstructions (power of two)."),
+    limit: Optional[int] = typer.Option(None, "--limit", "-n", help="Evaluate only the first N examples."),
+    points: int = typer.Option(100_000, "--points", help="Surface samples per mesh for Chamfer and NC."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default: eval/<dataset or scan name>)."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing results.json / results.md."),
+) -> None:
+    """Reconstruct every test example and report Chamfer, IoU, NC and SSIM/LPIPS/PSNR of
+    rendered normals, shaded colour and albedo (results.md, results.json, pictures/)."""
+    from rich.table import Table
+
+    from ..errors import ConfigError
+    from ..eval import runner
+    from ..eval.report import TABLE2_COLUMNS
+    from ..io.checkpoints import resolve_device
+    from .common import console, progress_callback
+
+    if (data is None) == (scan is None):
+        raise ConfigError("pass exactly one of --data DIR (a `phorhum synth` test set) or --scan MESH")
+    if limit is not None and limit < 1:
+        raise ConfigError(f"--limit {limit} must be >= 1")
+    if points < 1000:
+        raise ConfigError(f"--points {points} is too few for a stable Chamfer distance; use >= 1000")
+    if render_size < 16:
+        raise ConfigError(f"--render-size {render_size} must be >= 16")
+    settings = runner.EvalSettings(resolution=resolution, n_points=points)
+    runner.MeshConfig(resolution=resolution)  # validate before loading anything
+    dev = resolve_device(device)
+    if data is not None:
+        examples = runner.list_examples(data)
+        name, source = data.resolve().name, str(data)
+    else:
+        from ..eval.scan import scan_examples
+
+        try:
+            yaws = [float(y) for y in scan_yaws.split(",") if y.strip()]
+        except ValueError:
+            raise ConfigError(f"--scan-yaws {scan_yaws!r} must be comma-separated numbers, e.g. 0,90,180,270") from None
+        if not yaws:
+            raise ConfigError("--scan-yaws is empty; give at least one yaw, e.g. 0")
+        examples = scan_examples(scan, unit=scan_unit, up=scan_up, yaws=yaws, size=render_size)
+        name, source = scan.stem, str(scan)
+    if limit is not None:
+        examples = examples[:limit]
+    ckpts = [str(c) for c in checkpoint] if checkpoint else [None]
+    out_dir = out if out is not None else Path("eval") / name
+    with progress_callback() as cb:
+        record = runner.evaluate(examples, ckpts, out_dir, settings, device=dev, force=force,
+                                 progress=cb, source=source)
+
+    table = Table(title=f"phorhum evaluate ({len(examples)} examples) -> {record['out_dir']}")
+    table.add_column("checkpoint")
+    for _, header, _ in TABLE2_COLUMNS:
+        table.add_column(header)
+    for b in record["checkpoints"]:
+        m = b["mean"]
+        table.add_row(b["tag"], *["n/a" if m.get(k) is None else f"{m[k]:.{d}f}" for k, _, d in TABLE2_COLUMNS])
+    console.print(table)
