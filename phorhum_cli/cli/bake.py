@@ -1,0 +1,60 @@
+"""``phorhum bake``: bake the albedo into a UV texture atlas (GLB + OBJ/MTL/PNG)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def bake(
+    source: Path = typer.Argument(..., help="A result directory of `phorhum reconstruct`, or a vertex-coloured mesh (.glb/.obj/.ply)."),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output directory (default: the result directory itself, or the mesh's folder)."),
+    size: int = typer.Option(2048, "--size", help="Texture side in texels (power of two)."),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network to query albedo with (default: the one in result.json)."),
+    max_faces: int = typer.Option(40000, "--max-faces", help="Decimate meshes above this many faces before unwrapping."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+) -> None:
+    """Unwrap the mesh (xatlas), query the albedo field per texel and write textured meshes."""
+    import shutil
+    import time
+
+    from phorhum_cli.errors import MeshError
+    from phorhum_cli.io.checkpoints import resolve_device
+    from phorhum_cli.io.images import check_writable_dir
+    from phorhum_cli.texture import bake_mesh_file, bake_result_dir
+
+    from .common import console, progress_callback
+
+    t = time.perf_counter()
+    if not source.exists():
+        raise MeshError(f"{source}: no such file or directory; pass a result directory or a mesh file")
+    with progress_callback() as cb:
+        if source.is_dir():
+            dev = resolve_device(device)
+            if out is not None and Path(out).resolve() != source.resolve():
+                out = check_writable_dir(out)
+                target = out / source.name
+                if target.exists():
+                    from phorhum_cli.errors import OutputError
+                    raise OutputError(f"{target} already exists; choose another --out")
+                shutil.copytree(source, target)
+                try:
+                    paths = bake_result_dir(target, size=size, device=dev, progress=cb,
+                                            checkpoint=checkpoint, max_faces=max_faces)
+                except BaseException:
+                    shutil.rmtree(target, ignore_errors=True)  # no partial output
+                    raise
+            else:
+                paths = bake_result_dir(source, size=size, device=dev, progress=cb,
+                                        checkpoint=checkpoint, max_faces=max_faces)
+        else:
+            paths = bake_mesh_file(source, check_writable_dir(out or source.parent), size=size,
+                                   max_faces=max_faces, progress=cb)
+    for k, p in paths.items():
+        console.print(f"{k}: {p}")
+    console.print(f"baked in {time.perf_counter() - t:.1f} s")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("bake")(bake)

@@ -1,0 +1,153 @@
+"""UV atlases: decimation before unwrapping, xatlas charts, a texel rasteriser, seam dilation.
+
+UV convention (OpenGL / glTF via trimesh): u to the right, v up; texel (row i, column j) of an
+S x S texture has its centre at u = (j + 0.5) / S, v = 1 - (i + 0.5) / S.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+def cluster_decimate(vertices: np.ndarray, faces: np.ndarray, target_faces: int,
+                     values: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Return a mesh with about ``target_faces`` faces by vertex clustering on a uniform grid.
+
+    vertices (V, 3), faces (F, 3), values (V, C) optional per-vertex data (averaged per cluster)
+    -> (vertices (V', 3) float64, faces (F', 3) int64, values (V', C) or None).
+    No quadric decimator is installed here (trimesh's needs ``fast_simplification``); clustering
+    is vectorised, and for marching-cubes meshes, whose triangles are nearly uniform, a cell of
+    about twice the edge length keeps the shape within half a cell.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    if len(f) <= target_faces:
+        return v, f, values
+    tri = v[f]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    # A surface of area A sampled on cells of side c has about A / c^2 vertices, 2 A / c^2 faces.
+    cell = np.sqrt(2.0 * area / max(target_faces, 16))
+    for _ in range(6):
+        nv, nf, nval = _cluster(v, f, cell, values)
+        if len(nf) <= 1.15 * target_faces:
+            break
+        cell *= np.sqrt(len(nf) / target_faces)
+    return nv, nf, nval
+
+
+def _cluster(v, f, cell, values):
+    keys = np.floor((v - v.min(0)) / cell).astype(np.int64)  # (V, 3)
+    _, inv = np.unique(keys, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    n = int(inv.max()) + 1
+    counts = np.bincount(inv, minlength=n).astype(np.float64)
+    nv = np.stack([np.bincount(inv, weights=v[:, k], minlength=n) for k in range(3)], 1) / counts[:, None]
+    nf = inv[f]  # (F, 3)
+    ok = (nf[:, 0] != nf[:, 1]) & (nf[:, 1] != nf[:, 2]) & (nf[:, 0] != nf[:, 2])
+    nf = nf[ok]
+    # Two faces on the same three clusters: keep one (the first, so winding is kept).
+    _, first = np.unique(np.sort(nf, axis=1), axis=0, return_index=True)
+    nf = nf[np.sort(first)]
+    nval = None
+    if values is not None:
+        val = np.asarray(values, np.float64)
+        nval = np.stack([np.bincount(inv, weights=val[:, k], minlength=n) for k in range(val.shape[1])],
+                        1) / counts[:, None]
+    used = np.unique(nf)
+    remap = np.full(n, -1, np.int64)
+    remap[used] = np.arange(len(used))
+    return nv[used], remap[nf], None if nval is None else nval[used]
+
+
+def unwrap(vertices: np.ndarray, faces: np.ndarray, size: int, padding: int = 4
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return xatlas charts packed into an S x S atlas: (vmap (W,), faces (F, 3), uv (W, 2)).
+
+    ``vmap`` maps each atlas vertex to its source vertex (seams split vertices).
+    """
+    import xatlas
+
+    t = time.perf_counter()
+    atlas = xatlas.Atlas()
+    atlas.add_mesh(np.asarray(vertices, np.float32), np.asarray(faces, np.uint32))
+    co = xatlas.ChartOptions()
+    co.max_iterations = 1  # the default 1 already; more refines charts for little gain
+    po = xatlas.PackOptions()
+    po.resolution = int(size)
+    po.padding = int(padding)
+    po.bilinear = True
+    po.bruteForce = False
+    atlas.generate(co, po)
+    vmap, f, uv = atlas[0]
+    log.info("xatlas: %d faces -> %d charts in %.1f s", len(faces), atlas.chart_count, time.perf_counter() - t)
+    return vmap.astype(np.int64), f.astype(np.int64), uv.astype(np.float64)
+
+
+def rasterize_uv(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = 20000
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Return which face covers each texel centre and where: (face (S, S) int64, -1 = none;
+    bary (S, S, 3) float32).
+
+    uv (W, 2) in [0, 1], faces (F, 3) into uv. Vectorised over (face, texel-in-bbox) pairs.
+    """
+    S = int(size)
+    face_id = np.full(S * S, -1, np.int64)
+    bary = np.zeros((S * S, 3), np.float32)
+    # Texel space: x = u S - 0.5, y = (1 - v) S - 0.5, so texel (i, j) sits at (x, y) = (j, i).
+    p = np.stack([uv[:, 0] * S - 0.5, (1.0 - uv[:, 1]) * S - 0.5], 1)
+    eps = 1e-7
+    for s in range(0, len(faces), chunk):
+        fc = faces[s:s + chunk]
+        tri = p[fc]  # (n, 3, 2)
+        lo = np.clip(np.ceil(tri.min(1) - 1e-9), 0, S - 1).astype(np.int64)  # (n, 2)
+        hi = np.clip(np.floor(tri.max(1) + 1e-9), 0, S - 1).astype(np.int64)
+        w = np.maximum(hi[:, 0] - lo[:, 0] + 1, 0)
+        h = np.maximum(hi[:, 1] - lo[:, 1] + 1, 0)
+        cnt = w * h
+        fidx = np.repeat(np.arange(len(fc)), cnt)  # (K,)
+        start = np.cumsum(cnt) - cnt
+        k = np.arange(cnt.sum()) - np.repeat(start, cnt)
+        x = lo[fidx, 0] + k % w[fidx]
+        y = lo[fidx, 1] + k // w[fidx]
+        a, b, c = tri[fidx, 0], tri[fidx, 1], tri[fidx, 2]  # (K, 2)
+        d = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])
+        ok = np.abs(d) > 1e-12
+        d = np.where(ok, d, 1.0)
+        l0 = ((b[:, 1] - c[:, 1]) * (x - c[:, 0]) + (c[:, 0] - b[:, 0]) * (y - c[:, 1])) / d
+        l1 = ((c[:, 1] - a[:, 1]) * (x - c[:, 0]) + (a[:, 0] - c[:, 0]) * (y - c[:, 1])) / d
+        l2 = 1.0 - l0 - l1
+        inside = ok & (l0 >= -eps) & (l1 >= -eps) & (l2 >= -eps)
+        t = y[inside] * S + x[inside]
+        face_id[t] = fidx[inside] + s
+        bary[t] = np.stack([l0[inside], l1[inside], l2[inside]], 1)
+    return face_id.reshape(S, S), bary.reshape(S, S, 3)
+
+
+def dilate(texture: np.ndarray, covered: np.ndarray, passes: int = 16) -> np.ndarray:
+    """Grow chart colours outward across the gutters so bilinear/mip sampling at seams never
+    reads background. texture (S, S, C) float, covered (S, S) bool -> (S, S, C).
+
+    Each pass gives every uncovered texel next to covered ones their mean; after ``passes``
+    the rest of the atlas gets the mean chart colour (it is never sampled).
+    """
+    import cv2
+
+    tex = texture.astype(np.float32).copy()
+    cov = covered.astype(np.float32)
+    kernel = np.ones((3, 3), np.float32)
+    for _ in range(passes):
+        if cov.min() > 0:
+            break
+        num = cv2.filter2D(tex * cov[..., None], -1, kernel, borderType=cv2.BORDER_CONSTANT)
+        den = cv2.filter2D(cov, -1, kernel, borderType=cv2.BORDER_CONSTANT)
+        grow = (cov == 0) & (den > 0)
+        tex[grow] = num[grow] / den[grow][:, None]
+        cov = np.where(grow, 1.0, cov)
+    rest = cov == 0
+    if rest.any() and covered.any():
+        tex[rest] = tex[covered].mean(0)
+    return tex

@@ -1,0 +1,320 @@
+"""Bake the albedo field into a UV texture atlas (glTF PBR baseColorTexture, OBJ + MTL + PNG).
+
+Per texel the 3D surface point is found by rasterising the charts in UV space and is sent to
+the network's albedo head (paper §3.1: albedo is a field, so it can be queried anywhere on the
+surface, finer than the vertices). A bare mesh without a network falls back to its
+interpolated vertex colours.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import ConfigError, MeshError
+from .atlas import cluster_decimate, dilate, rasterize_uv, unwrap
+
+log = logging.getLogger(__name__)
+ProgressFn = Callable[[str, int, int], None]
+AlbedoFn = Callable[[np.ndarray], np.ndarray]
+"""(N, 3) camera-frame points -> (N, 3) albedo in [0, 1]."""
+
+MAX_FACES = 40_000
+"""Meshes above this are decimated before unwrapping (xatlas costs ~0.2 ms per face here)."""
+QUERY_SIZE = 1024
+"""Texels are queried on at most this grid and upsampled: the albedo field carries no detail
+finer than the 256-pixel input, and a 2048^2 atlas would be 2.5 M network queries."""
+
+
+@dataclass
+class BakedMesh:
+    """A UV-mapped mesh and its albedo atlas."""
+
+    vertices: np.ndarray
+    """(W, 3) float64: atlas vertices (seams split vertices), same frame as the input mesh."""
+    faces: np.ndarray
+    """(F, 3) int64 into ``vertices``."""
+    uv: np.ndarray
+    """(W, 2) float64 in [0, 1], v up."""
+    texture: np.ndarray
+    """(S, S, 3) float32 in [0, 1], row 0 = top (v = 1)."""
+    normals: np.ndarray | None = None
+    """(W, 3) float32 unit vertex normals (for per-texel relighting), or None."""
+    covered: np.ndarray | None = None
+    """(S, S) bool: texels whose centre lies inside a chart."""
+    timings: dict | None = None
+
+
+def bake_albedo(vertices: np.ndarray, faces: np.ndarray, size: int = 2048,
+                albedo_fn: AlbedoFn | None = None, vertex_albedo: np.ndarray | None = None,
+                normals: np.ndarray | None = None, max_faces: int = MAX_FACES,
+                query_size: int = QUERY_SIZE, progress: ProgressFn | None = None) -> BakedMesh:
+    """Unwrap and bake: -> BakedMesh.
+
+    vertices (V, 3), faces (F, 3); ``albedo_fn`` queried at texel points, else
+    ``vertex_albedo`` (V, 3) is interpolated. ``normals`` (V, 3) ride along (averaged by the
+    decimation) for per-texel relighting.
+    """
+    if size < 64 or size > 8192 or size & (size - 1):
+        raise ConfigError(f"texture size {size} must be a power of two between 64 and 8192")
+    if albedo_fn is None and vertex_albedo is None:
+        raise ConfigError("bake needs an albedo source: a network (result directory) or vertex colours")
+    if len(faces) == 0:
+        raise MeshError("the mesh has no faces; nothing to bake")
+    cb = progress or (lambda *a: None)
+    t0 = time.perf_counter()
+    extra = [a for a in (vertex_albedo, normals) if a is not None]
+    vals = np.concatenate([np.asarray(a, np.float64) for a in extra], 1) if extra else None
+    v, f, vals = cluster_decimate(vertices, faces, max_faces, vals)
+    va, nrm = None, None
+    if vals is not None:
+        k = 0
+        if vertex_albedo is not None:
+            va, k = vals[:, :3], 3
+        if normals is not None:
+            nrm = vals[:, k:k + 3]
+            nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-8)
+    t1 = time.perf_counter()
+    cb("unwrap", 0, 1)
+    qs = min(size, query_size)
+    vmap, af, uv = unwrap(v, f, size, padding=max(4, 4 * size // qs))
+    cb("unwrap", 1, 1)
+    t2 = time.perf_counter()
+    av = v[vmap]  # (W, 3)
+    face_id, bary = rasterize_uv(uv, af, qs)
+    cov = face_id >= 0
+    fid = face_id[cov]
+    w = bary[cov].astype(np.float64)[:, :, None]  # (K, 3, 1)
+    pts = (av[af[fid]] * w).sum(1)  # (K, 3)
+    t3 = time.perf_counter()
+    if albedo_fn is not None:
+        col = np.empty((len(pts), 3), np.float32)
+        step = 131072
+        for i in range(0, len(pts), step):
+            col[i:i + step] = albedo_fn(pts[i:i + step])
+            cb("bake albedo", min(i + step, len(pts)), len(pts))
+    else:
+        col = (va[vmap][af[fid]] * w).sum(1).astype(np.float32)
+    t4 = time.perf_counter()
+    tex = np.zeros((qs, qs, 3), np.float32)
+    tex[cov] = np.clip(col, 0.0, 1.0)
+    tex = dilate(tex, cov, passes=max(8, 2 * qs // 256))
+    if qs < size:
+        import cv2
+
+        tex = cv2.resize(tex, (size, size), interpolation=cv2.INTER_LINEAR)
+        cov_full = rasterize_uv(uv, af, size)[0] >= 0
+    else:
+        cov_full = cov
+    t5 = time.perf_counter()
+    timings = {"decimate_s": t1 - t0, "unwrap_s": t2 - t1, "raster_s": t3 - t2, "query_s": t4 - t3,
+               "dilate_s": t5 - t4, "faces_in": int(len(faces)), "faces_out": int(len(f)),
+               "texels_queried": int(len(pts))}
+    log.info("bake: %s", timings)
+    return BakedMesh(vertices=av, faces=af, uv=uv, texture=np.clip(tex, 0, 1),
+                     normals=None if nrm is None else nrm[vmap].astype(np.float32),
+                     covered=cov_full, timings=timings)
+
+
+def to_textured_trimesh(baked: BakedMesh, texture: np.ndarray | None = None, transform=None):
+    """A trimesh.Trimesh with TextureVisuals + PBRMaterial; ``transform`` maps vertices (V, 3)."""
+    import trimesh
+    from PIL import Image
+
+    tex = baked.texture if texture is None else texture
+    img = Image.fromarray((np.clip(tex, 0, 1) * 255 + 0.5).astype(np.uint8))
+    mat = trimesh.visual.material.PBRMaterial(name="albedo", baseColorTexture=img, metallicFactor=0.0,
+                                              roughnessFactor=1.0)
+    v = baked.vertices if transform is None else transform(baked.vertices)
+    return trimesh.Trimesh(v, baked.faces, visual=trimesh.visual.TextureVisuals(uv=baked.uv, material=mat),
+                           process=False)
+
+
+def write_textured(baked: BakedMesh, out_dir: Path, stem: str = "mesh_textured",
+                   texture: np.ndarray | None = None, transform=None) -> dict[str, Path]:
+    """Write ``stem.glb`` and ``stem.obj`` + ``stem.mtl`` + ``stem.png`` (+ ``stem_atlas.npz``).
+
+    Files go to a temporary folder inside ``out_dir`` first and are renamed into place.
+    """
+    import trimesh
+
+    out_dir = Path(out_dir)
+    mesh = to_textured_trimesh(baked, texture, transform)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.", dir=out_dir))
+    try:
+        (tmp / f"{stem}.glb").write_bytes(mesh.export(file_type="glb"))
+        text, files = trimesh.exchange.obj.export_obj(mesh, include_texture=True, return_texture=True,
+                                                      mtl_name=f"{stem}.mtl")
+        (tmp / f"{stem}.obj").write_text(text)
+        png = None
+        for name, data in files.items():
+            if name.endswith(".png"):
+                png = f"{stem}.png"
+                if name != png:  # trimesh names the image after the material; keep ours
+                    data_txt = files.get(f"{stem}.mtl")
+                    if data_txt is not None:
+                        files[f"{stem}.mtl"] = data_txt.replace(name.encode(), png.encode())
+                    name = png
+                (tmp / name).write_bytes(data)
+        mtl = files.get(f"{stem}.mtl")
+        if mtl is not None:
+            (tmp / f"{stem}.mtl").write_bytes(_white_mtl(mtl))
+        np.savez(tmp / f"{stem}_atlas.npz", vertices=baked.vertices.astype(np.float32),
+                 faces=baked.faces.astype(np.int32), uv=baked.uv.astype(np.float32),
+                 normals=(np.zeros((0, 3), np.float32) if baked.normals is None else baked.normals))
+        paths = {}
+        for key, name in (("glb", f"{stem}.glb"), ("obj", f"{stem}.obj"), ("mtl", f"{stem}.mtl"),
+                          ("texture", png), ("atlas", f"{stem}_atlas.npz")):
+            if name is None or not (tmp / name).exists():
+                continue
+            os.replace(tmp / name, out_dir / name)
+            paths[key] = out_dir / name
+        return paths
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _white_mtl(mtl: bytes) -> bytes:
+    """trimesh writes the PBR material's default Kd 0.4, which viewers multiply into map_Kd."""
+    out = []
+    for line in mtl.decode().splitlines():
+        key = line.split(" ", 1)[0]
+        if key == "Kd":
+            line = "Kd 1.0 1.0 1.0"
+        elif key in ("Ka", "Ks"):
+            line = f"{key} 0.0 0.0 0.0"
+        out.append(line)
+    return ("\n".join(out) + "\n").encode()
+
+
+def model_albedo_fn(model, image_rgb: np.ndarray, device) -> AlbedoFn:
+    """Encode ``image_rgb`` (S, S, 3) uint8 once; return points (N, 3) -> albedo (N, 3)."""
+    import torch
+
+    from ..io.images import square_resize
+
+    size = model.cfg.image_size
+    img = square_resize(image_rgb, size) if image_rgb.shape[:2] != (size, size) else image_rgb
+    x = torch.from_numpy(img).float().div(255.0).permute(2, 0, 1)[None].to(device)  # (1, 3, S, S)
+    with torch.no_grad():
+        enc = model.encode(x)
+
+    def fn(points: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            p = torch.from_numpy(np.asarray(points, np.float32)).to(device)[None]  # (1, N, 3)
+            return model.query(enc, p)[1][0].float().cpu().numpy()
+
+    return fn
+
+
+def _upright(offset):
+    off = np.asarray(offset, np.float64)
+
+    def tf(v):
+        return (np.asarray(v, np.float64) * np.array([1.0, -1.0, -1.0]) + off).astype(np.float32)
+
+    return tf
+
+
+def read_result_dir(result_dir: Path) -> tuple[dict, dict]:
+    """Return (result.json record, surface.npz arrays) of a reconstruction, or raise MeshError."""
+    result_dir = Path(result_dir)
+    rj, sz = result_dir / "result.json", result_dir / "surface.npz"
+    if not rj.exists() or not sz.exists():
+        raise MeshError(f"{result_dir} is not a phorhum result directory (needs result.json and "
+                        "surface.npz, as written by `phorhum reconstruct`)")
+    try:
+        record = json.loads(rj.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise MeshError(f"{rj} does not parse ({exc}); re-run `phorhum reconstruct`") from None
+    try:
+        with np.load(sz) as z:
+            surf = {k: z[k] for k in z.files}
+    except Exception as exc:  # noqa: BLE001 - any unreadable npz
+        raise MeshError(f"{sz} cannot be read ({exc.__class__.__name__}); re-run `phorhum reconstruct`") from None
+    for k in ("vertices", "faces"):
+        if k not in surf:
+            raise MeshError(f"{sz} has no {k!r}; re-run `phorhum reconstruct`")
+    if len(surf["faces"]) == 0:
+        raise MeshError(f"{sz} holds an empty mesh; nothing to bake or render")
+    return record, surf
+
+
+def _resolve_model(record: dict, checkpoint, device, model):
+    """Model to query: the given one, --checkpoint, result.json's, the shipped one, or None."""
+    from ..io.checkpoints import DEFAULT_WEIGHTS, load_model
+
+    if model is not None:
+        return model
+    ck = checkpoint if checkpoint is not None else record.get("checkpoint")
+    if ck is None and not DEFAULT_WEIGHTS.exists():
+        log.warning("no checkpoint recorded and no shipped weights: baking interpolated vertex albedo")
+        return None
+    return load_model(ck, device)
+
+
+def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", progress: ProgressFn | None = None,
+                    model=None, checkpoint: str | Path | None = None,
+                    max_faces: int = MAX_FACES) -> dict[str, Path]:
+    """Bake the albedo atlas of a reconstruction folder in place; return name -> path.
+
+    Re-encodes ``input.png`` with ``model`` (or the checkpoint named in result.json) and
+    queries albedo per texel; writes mesh_textured.{glb,obj,mtl,png} and mesh_textured_atlas.npz
+    in the same Y-up frame as mesh_albedo.glb.
+    """
+    import torch
+
+    from ..io.images import load_image
+
+    result_dir = Path(result_dir)
+    record, surf = read_result_dir(result_dir)
+    device = torch.device(device) if not isinstance(device, torch.device) else device
+    model = _resolve_model(record, checkpoint, device, model)
+    fn = None
+    if model is not None:
+        model = model.to(device).eval()
+        fn = model_albedo_fn(model, load_image(result_dir / "input.png"), device)
+    baked = bake_albedo(surf["vertices"], surf["faces"], size=size, albedo_fn=fn,
+                        vertex_albedo=surf.get("albedo"), normals=surf.get("normals"),
+                        max_faces=max_faces, progress=progress)
+    offset = record.get("upright_offset")
+    tf = _upright(offset) if offset is not None else None
+    # The atlas npz keeps camera-frame vertices (relight and composite work in that frame).
+    paths = write_textured(baked, result_dir, "mesh_textured", transform=tf)
+    return {f"mesh_textured_{k}" if k not in ("texture",) else "albedo_atlas": p for k, p in paths.items()}
+
+
+def bake_mesh_file(mesh_path: str | Path, out_dir: str | Path, size: int = 2048,
+                   max_faces: int = MAX_FACES, progress: ProgressFn | None = None) -> dict[str, Path]:
+    """Bake a vertex-coloured mesh file (GLB/OBJ/PLY) into a textured one; return name -> path."""
+    import trimesh
+
+    mesh_path = Path(mesh_path)
+    if not mesh_path.exists():
+        raise MeshError(f"{mesh_path}: no such file; pass a mesh (.glb/.obj/.ply) or a result directory")
+    try:
+        mesh = trimesh.load(mesh_path, force="mesh", process=False)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds
+        raise MeshError(f"{mesh_path} cannot be read as a mesh ({exc.__class__.__name__}: {exc})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise MeshError(f"{mesh_path} has no triangles; pass a surface mesh")
+    vis = mesh.visual
+    if isinstance(vis, trimesh.visual.TextureVisuals):
+        vis = vis.to_color()
+    colors = np.asarray(vis.vertex_colors, np.float64)[:, :3] / 255.0 if vis.kind is not None else None
+    if colors is None or len(colors) != len(mesh.vertices):
+        raise MeshError(f"{mesh_path} has no vertex colours to bake; pass a phorhum result directory "
+                        "instead (its network gives the albedo)")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    baked = bake_albedo(mesh.vertices, mesh.faces, size=size, vertex_albedo=colors,
+                        normals=mesh.vertex_normals, max_faces=max_faces, progress=progress)
+    return write_textured(baked, out_dir, f"{mesh_path.stem}_textured")

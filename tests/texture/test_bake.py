@@ -1,0 +1,180 @@
+"""Albedo atlases: reload GLB and OBJ, sample at vertex UVs, compare to the albedo baked."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from phorhum_cli import camera
+from phorhum_cli.texture import bake_albedo, bake_mesh_file, bake_result_dir, write_textured
+from phorhum_cli.texture.atlas import cluster_decimate
+
+
+def albedo(p: np.ndarray) -> np.ndarray:
+    """A smooth analytic albedo in [0.2, 0.8]."""
+    return (0.5 + 0.3 * np.sin(6.0 * (p - np.array(camera.BOX_CENTER)))).astype(np.float32)
+
+
+def _sphere(sub: int = 4):
+    m = trimesh.creation.icosphere(subdivisions=sub, radius=0.4)
+    m.vertices += np.array(camera.BOX_CENTER)
+    return m
+
+
+def _sample(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear lookup of (S, S, C) at uv (N, 2), v up."""
+    S = texture.shape[0]
+    x = uv[:, 0] * S - 0.5
+    y = (1.0 - uv[:, 1]) * S - 0.5
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    c = lambda yy, xx: texture[np.clip(yy, 0, S - 1), np.clip(xx, 0, S - 1)]  # noqa: E731
+    return ((1 - fx) * (1 - fy) * c(y0, x0) + fx * (1 - fy) * c(y0, x0 + 1)
+            + (1 - fx) * fy * c(y0 + 1, x0) + fx * fy * c(y0 + 1, x0 + 1))
+
+
+def _tex_of(mesh) -> tuple[np.ndarray, np.ndarray]:
+    img = mesh.visual.material.baseColorTexture if hasattr(mesh.visual.material, "baseColorTexture") \
+        else mesh.visual.material.image
+    return np.asarray(img.convert("RGB"), np.float64) / 255.0, np.asarray(mesh.visual.uv, np.float64)
+
+
+@pytest.fixture(scope="module")
+def baked_files(tmp_path_factory):
+    m = _sphere()
+    b = bake_albedo(m.vertices, m.faces, size=256, albedo_fn=albedo, normals=m.vertex_normals)
+    out = tmp_path_factory.mktemp("bake")
+    return b, write_textured(b, out, "sphere")
+
+
+def test_texture_at_vertex_uvs_matches_albedo(baked_files):
+    b, _ = baked_files
+    err = np.abs(_sample(b.texture, b.uv) - albedo(b.vertices))
+    assert err.mean() < 0.02 and np.percentile(err, 99) < 0.08
+
+
+@pytest.mark.parametrize("kind", ["glb", "obj"])
+def test_reloaded_mesh_samples_to_albedo(baked_files, kind):
+    _, paths = baked_files
+    mesh = trimesh.load(paths[kind], force="mesh", process=False)
+    tex, uv = _tex_of(mesh)
+    assert len(uv) == len(mesh.vertices)
+    err = np.abs(_sample(tex, uv) - albedo(np.asarray(mesh.vertices)))
+    assert err.mean() < 0.025
+
+
+def test_obj_material_does_not_darken_texture(baked_files):
+    _, paths = baked_files
+    mtl = paths["mtl"].read_text()
+    assert "Kd 1.0 1.0 1.0" in mtl and "map_Kd sphere.png" in mtl
+    assert paths["texture"].exists()
+
+
+def test_no_background_texel_in_or_next_to_charts(baked_files):
+    import cv2
+
+    b, _ = baked_files
+    ring = cv2.dilate(b.covered.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    vals = b.texture[ring]
+    # The field lies in [0.2, 0.8]: a black (0) or white (1) background texel would stand out.
+    assert vals.min() > 0.15 and vals.max() < 0.85
+    assert b.covered.mean() > 0.3  # charts fill a fair share of the atlas
+
+
+def test_decimation_hits_target_and_keeps_shape():
+    m = _sphere(sub=6)  # 81920 faces
+    v, f, _ = cluster_decimate(m.vertices, m.faces, 10000)
+    assert 5000 < len(f) <= 11500
+    r = np.linalg.norm(v - np.array(camera.BOX_CENTER), axis=1)
+    assert np.abs(r - 0.4).max() < 0.02
+
+
+def test_bare_mesh_bakes_vertex_colours(tmp_path):
+    m = _sphere()
+    col = albedo(m.vertices)
+    m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=(col * 255).astype(np.uint8))
+    src = tmp_path / "ball.ply"
+    m.export(src)
+    paths = bake_mesh_file(src, tmp_path / "out", size=256)
+    mesh = trimesh.load(paths["glb"], force="mesh", process=False)
+    tex, uv = _tex_of(mesh)
+    assert np.abs(_sample(tex, uv) - albedo(np.asarray(mesh.vertices))).mean() < 0.03
+
+
+def make_result_dir(root: Path, sub: int = 3) -> Path:
+    """A reconstruction folder like pipeline.reconstruct writes, from a tiny random network."""
+    import torch
+
+    from phorhum_cli.config import ModelConfig
+    from phorhum_cli.io.checkpoints import save_model
+    from phorhum_cli.io.images import save_png
+    from phorhum_cli.model.phorhum import build_model
+
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.tiny()).eval()
+    ck = root / "tiny.safetensors"
+    save_model(model, ck)
+    d = root / "subject"
+    d.mkdir()
+    rng = np.random.default_rng(0)
+    img = (rng.random((32, 32, 3)) * 255).astype(np.uint8)
+    save_png(d / "input.png", img)
+    m = trimesh.creation.icosphere(subdivisions=sub, radius=0.35)
+    m.vertices = m.vertices * np.array([0.8, 2.0, 0.6]) + np.array(camera.BOX_CENTER)
+    v = m.vertices.astype(np.float32)
+    x = torch.from_numpy(img).float().div(255).permute(2, 0, 1)[None]
+    with torch.no_grad():
+        enc = model.encode(x)
+        _, alb = model.query(enc, torch.from_numpy(v)[None])
+        n = torch.from_numpy(m.vertex_normals.astype(np.float32))[None]
+        shading = model.shade(n, enc.code)
+    alb, shading, code = alb[0].numpy(), shading[0].numpy(), enc.code[0].numpy()
+    np.savez(d / "surface.npz", vertices=v, faces=m.faces.astype(np.int32), albedo=alb,
+             normals=m.vertex_normals.astype(np.float32), shading=shading, code=code)
+    (d / "light.json").write_text(json.dumps({"format": "phorhum-light/1", "code": code.tolist(), "sh9": None}))
+    from phorhum_cli.io.meshes import camera_to_upright, write_mesh
+    up, off = camera_to_upright(v)
+    write_mesh(d / "mesh_albedo.glb", up, m.faces, alb)
+    write_mesh(d / "mesh_shaded.glb", up, m.faces, np.clip(alb * shading, 0, 1))
+    (d / "result.json").write_text(json.dumps({
+        "format": "phorhum-result/1", "image": "generated", "checkpoint": str(ck), "resolution": 32,
+        "files": {"input": "input.png", "mesh_albedo": "mesh_albedo.glb", "mesh_shaded": "mesh_shaded.glb",
+                  "surface": "surface.npz", "light": "light.json"},
+        "crop": None, "upright_offset": [float(o) for o in off]}))
+    return d
+
+
+def test_bake_result_dir_queries_the_network(tmp_path):
+    import torch
+
+    from phorhum_cli.io.checkpoints import load_model
+    from phorhum_cli.texture import model_albedo_fn
+    from phorhum_cli.io.images import load_image
+
+    d = make_result_dir(tmp_path)
+    paths = bake_result_dir(d, size=256, device="cpu")
+    assert {"mesh_textured_glb", "mesh_textured_obj", "albedo_atlas"} <= set(paths)
+    mesh = trimesh.load(paths["mesh_textured_glb"], force="mesh", process=False)
+    tex, uv = _tex_of(mesh)
+    # Back to the camera frame to query the network at the same points.
+    off = np.array(json.loads((d / "result.json").read_text())["upright_offset"])
+    cam = (np.asarray(mesh.vertices) - off) * np.array([1.0, -1.0, -1.0])
+    fn = model_albedo_fn(load_model(tmp_path / "tiny.safetensors"), load_image(d / "input.png"), torch.device("cpu"))
+    assert np.abs(_sample(tex, uv) - fn(cam)).mean() < 0.03
+    # Same frame as the vertex-coloured mesh of the reconstruction.
+    ref = trimesh.load(d / "mesh_albedo.glb", force="mesh", process=False)
+    assert np.allclose(mesh.bounds, ref.bounds, atol=0.02)
+
+
+def test_bake_cli(tmp_path):
+    from typer.testing import CliRunner
+
+    from phorhum_cli.cli.app import app
+
+    d = make_result_dir(tmp_path)
+    r = CliRunner().invoke(app, ["bake", str(d), "--size", "128", "--device", "cpu"])
+    assert r.exit_code == 0, r.output
+    assert (d / "mesh_textured.glb").exists() and (d / "mesh_textured.png").exists()
