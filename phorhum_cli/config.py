@@ -24,12 +24,12 @@ class ModelConfig:
 
     name: str = "small"
     """Preset name this config was made from (informational)."""
-    image_size: int = 256
-    """Square input resolution (pixels) the feature extractor G sees."""
+    image_size: int = 128
+    """Square input resolution (pixels) the feature extractor G sees (the paper: 512)."""
     enc_channels: tuple[int, ...] = (32, 64, 128, 256, 256, 256)
     """Filters of each U-Net encoder layer; every layer after the first halves the resolution
     with blur-pooling."""
-    dec_channels: tuple[int, ...] = (256, 256, 128, 128, 64)
+    dec_channels: tuple[int, ...] = (256, 256, 128, 64)
     """Filters of each U-Net decoder layer (bilinear x2 upsampling + skip concatenation)."""
     convs_per_layer: int = 1
     """3x3 convolutions in each encoder/decoder layer."""
