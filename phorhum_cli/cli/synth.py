@@ -1,0 +1,57 @@
+"""``phorhum synth``: generate synthetic training/test data (PHORHUM §3.3)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def _default_hdri_dir() -> Path:
+    cwd = Path.cwd() / ".." / "shared" / "hdri"
+    if cwd.is_dir():
+        return cwd
+    repo = Path(__file__).resolve().parents[2]
+    return repo.parent / "shared" / "hdri"
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def synth(
+        out: Path = typer.Option(..., "--out", help="Dataset folder (created; resumed if it exists)."),
+        count: int = typer.Option(..., "--count", help="Number of examples in the dataset."),
+        seed: int = typer.Option(0, "--seed", help="Dataset seed (same seed -> same bytes)."),
+        split: str = typer.Option("train", "--split", help="train or test (disjoint subjects and HDRIs)."),
+        resolution: int = typer.Option(512, "--resolution", help="Image size in pixels."),
+        workers: int = typer.Option(1, "--workers", help="Worker processes."),
+        shard: str = typer.Option("0/1", "--shard", help="i/n: generate examples with index % n == i."),
+        views_per_subject: int = typer.Option(None, "--views-per-subject",
+                                              help="Examples per subject (default 1 for train, 5 for test)."),
+        hdri_dir: Path = typer.Option(None, "--hdri-dir", help="Environment maps (default ../shared/hdri)."),
+        preview: bool = typer.Option(False, "--preview", help="Also write DIR/preview.png."),
+    ) -> None:
+        """Render clothed Anny people: images, albedo, normals, SH light, labelled points."""
+        import logging
+
+        from phorhum_cli.errors import ConfigError
+        from phorhum_cli.synth.config import SynthConfig
+        from phorhum_cli.synth.generate import generate_dataset
+        from phorhum_cli.synth.preview import write_preview
+
+        from .common import console, progress_callback
+
+        logging.basicConfig(level=logging.WARNING)
+        try:
+            si, sn = (int(x) for x in shard.split("/"))
+        except ValueError:
+            raise ConfigError(f"--shard must look like i/n, e.g. 0/4 (got {shard!r})") from None
+        hd = hdri_dir if hdri_dir is not None else _default_hdri_dir()
+        if not hd.is_dir():
+            raise ConfigError(f"HDRI folder {hd} does not exist: pass --hdri-dir PATH")
+        vps = views_per_subject if views_per_subject is not None else (5 if split == "test" else 1)
+        cfg = SynthConfig(out=out, count=count, seed=seed, split=split, resolution=resolution, workers=workers,
+                          shard_index=si, shard_count=sn, views_per_subject=vps, hdri_dir=hd)
+        with progress_callback() as cb:
+            written = generate_dataset(cfg, cb)
+        console.print(f"synth: wrote {len(written)} examples to {out}")
+        if preview:
+            console.print(f"preview: {write_preview(out)}")
