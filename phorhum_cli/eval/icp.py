@@ -64,7 +64,7 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Simila
 
 
 def icp_similarity(src: np.ndarray, dst: np.ndarray, iterations: int = 50, trim: float = 0.9,
-                   with_scale: bool = True, init_centroid: bool = True, tol: float = 1e-7) -> Similarity:
+                   with_scale: bool = True, init_centroid: bool = True, tol: float = 1e-5) -> Similarity:
     """Similarity that aligns point set src (N, 3) onto dst (M, 3).
 
     iterations : maximum ICP iterations;

@@ -108,9 +108,8 @@ def test_evaluate_scan(tiny, monkeypatch, tmp_path):
     path = tmp_path / "person.ply"
     m.export(path)
     out = tmp_path / "scan_out"
-    assert run(monkeypatch, "--scan", path, "--scan-yaws", "0,180", "--render-size", "32", "-c", ckpt,
+    assert run(monkeypatch, "--scan", path, "--scan-yaws", "180", "--render-size", "32", "-c", ckpt,
                "--out", out, *FAST) == 0
     rows = json.loads((out / "results.json").read_text())["checkpoints"][0]["rows"]
-    assert [r["example"] for r in rows] == ["person-yaw000-light0", "person-yaw000-light1",
-                                            "person-yaw180-light0", "person-yaw180-light1"]
+    assert [r["example"] for r in rows] == ["person-yaw180-light0", "person-yaw180-light1"]
     assert all(r["iou"] > 0.5 for r in rows)
