@@ -26,6 +26,9 @@ ANNY_TO_CAMERA = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 """Anny body frame (Z up, facing -Y) -> camera frame (y down): at yaw 0 the subject faces the
 camera and its left hand is on the image's right."""
 
+WINDING_ACCURACY = 1.0
+"""Beta of Warp's fast winding number (dipole approximation accuracy)."""
+
 _wp = None
 _kernel = None
 
@@ -42,7 +45,7 @@ def _warp():
         def query(mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), max_dist: float,
                   inside: wp.array(dtype=wp.int32), closest: wp.array(dtype=wp.vec3), face: wp.array(dtype=wp.int32)):
             tid = wp.tid()
-            q = wp.mesh_query_point_sign_winding_number(mesh, pts[tid], max_dist, 2.0, 0.5)
+            q = wp.mesh_query_point_sign_winding_number(mesh, pts[tid], max_dist, WINDING_ACCURACY, 0.5)
             if q.result:
                 inside[tid] = wp.where(q.sign < 0.0, 1, 0)
                 closest[tid] = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
@@ -131,7 +134,7 @@ class PlacedScene:
     def __init__(self, subject: Subject, placement: Placement) -> None:
         import trimesh
 
-        verts, faces, norms, mats, fcomp = [], [], [], [], []
+        verts, faces, norms, mats, fcomp, hidden = [], [], [], [], [], []
         off = 0
         R, t = placement.rotation, placement.translation
         for ci, c in enumerate(subject.components):
@@ -144,12 +147,14 @@ class PlacedScene:
             mats.append(c.matcoords[used])
             faces.append(lf + off)
             fcomp.append(np.full(len(lf), ci))
+            hidden.append(c.hidden[used] if c.hidden is not None else np.zeros(len(used), dtype=bool))
             off += len(v)
         self.vertices = np.concatenate(verts)
         self.faces = np.concatenate(faces).astype(np.int64)
         self.normals = np.concatenate(norms)
         self.matcoords = np.concatenate(mats)
         self.face_comp = np.concatenate(fcomp)
+        self.known_hidden = np.concatenate(hidden)
         self.materials = [c.material for c in subject.components]
         self.names = [c.name for c in subject.components]
         tri = self.vertices[self.faces]
@@ -242,6 +247,10 @@ class PlacedScene:
         return p, f, b
 
     def visible_vertex_mask(self) -> np.ndarray:
-        """Return (V,) bool: vertices not inside another component (nudged 1.5 mm outward)."""
-        inside, _, _ = self.query(self.vertices + 1.5e-3 * self.normals)
-        return ~inside
+        """Return (V,) bool: vertices not inside another component (nudged 1.5 mm outward);
+        vertices hidden by construction (``known_hidden``) are not queried."""
+        vis = ~self.known_hidden
+        q = np.flatnonzero(vis)
+        inside, _, _ = self.query(self.vertices[q] + 1.5e-3 * self.normals[q])
+        vis[q[inside]] = False
+        return vis

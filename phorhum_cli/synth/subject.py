@@ -30,6 +30,9 @@ class Component:
     faces: np.ndarray
     matcoords: np.ndarray
     material: Material
+    hidden: np.ndarray | None = None
+    """(V,) bool: vertices known by construction to lie inside another component (a shell's
+    inner layer, skin under a shell); they skip the costly visibility query."""
 
 
 @dataclass
@@ -185,12 +188,16 @@ def generate_subject(rng: np.random.Generator, rig: Rig, subject_id: str) -> Sub
     comps = [Component("skin", v, F[rig.skin_faces], rest, skin),
              Component("eyes", v, F[~rig.skin_faces], rest, EYE_MATERIAL)]
     names: list[str] = []
+    covered = np.zeros(len(v), dtype=bool)  # skin vertices under a shell
 
     def shell(name: str, mask: np.ndarray, offset: np.ndarray, iters: int, mat: Material) -> None:
         res = G.offset_shell(v, n, F[rig.skin_faces], mask, np.maximum(offset, 0.001), iters)
         if res is not None:
             sv, sf, src = res
-            comps.append(Component(name, sv, sf, rest[src], mat))
+            hidden = np.zeros(len(sv), dtype=bool)
+            hidden[len(sv) // 2:] = True  # the inner layer, under the skin
+            covered[src] = True
+            comps.append(Component(name, sv, sf, rest[src], mat, hidden))
             names.append(name)
 
     z = rest[:, 2]
@@ -273,6 +280,7 @@ def generate_subject(rng: np.random.Generator, rig: Rig, subject_id: str) -> Sub
             sv, sf = G.loft(centres, np.repeat(width[:, None], 32, 1), angles, depth_scale=depth / width.mean())
             comps.append(Component("hair_long", sv, sf, sv - hc, hmat))
             names.append("hair_long")
+    comps[0].hidden = covered.copy()
     meta = {"subject_id": subject_id, "phenotype": {k: round(x, 5) for k, x in phen.items()},
             "height_m": round(height, 4), "pose": pose.to_dict(), "outfit": outfit, "garments": names,
             "skin_tone": round(tone, 4),
