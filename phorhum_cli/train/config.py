@@ -130,7 +130,7 @@ class TrainConfig:
         """For tests: a few samples, small patches, short traces."""
         return cls(name="tiny", steps=200, batch_size=2, n_surface=128, n_near=128, n_uniform=128,
                    patch_size=8, n_patches=1, sign_samples=24, trace_steps=16, n_shading_pixels=128,
-                   g1_ramp_steps=100, lr_decay_steps=1000, lr=1e-3, checkpoint_every=50,
+                   g1_ramp_steps=100, lr_decay_steps=1000, lr=3e-3, checkpoint_every=50,
                    keep_every=0, val_every=0, val_resolution=32, log_every=1)
 
     @classmethod

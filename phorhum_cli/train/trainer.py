@@ -155,7 +155,10 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
                                dist_info.rank, dist_info.world)
     loader = torch.utils.data.DataLoader(dataset, batch_sampler=sampler, collate_fn=collate,
                                          num_workers=workers, pin_memory=device.type == "cuda",
-                                         persistent_workers=False)
+                                         persistent_workers=False,
+                                         # own generator: the loader's worker seeds must not
+                                         # advance the global RNG that checkpoints restore
+                                         generator=torch.Generator().manual_seed(cfg.seed + start))
 
     logger = _RunLog(out, start, dist_info.main)
     val_ex = load_val_example(data, model_cfg.image_size) if dist_info.main and cfg.val_every else None

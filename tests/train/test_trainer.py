@@ -1,0 +1,115 @@
+"""The real training loop on the tiny preset: it learns, resumes bit for bit, skips bad data."""
+from __future__ import annotations
+
+import csv
+import logging
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from phorhum_cli.config import ModelConfig
+from phorhum_cli.errors import OutputError
+from phorhum_cli.io.checkpoints import load_model
+from phorhum_cli.model.phorhum import build_model
+from phorhum_cli.train.config import TrainConfig
+from phorhum_cli.train.data import StepBatchSampler, SynthTrainDataset, collate
+from phorhum_cli.train.trainer import train
+
+
+def _probe(model, data, cfg) -> dict[str, float]:
+    """Sign accuracy on near / uniform samples, mean |d| on the surface, albedo L1."""
+    ds = SynthTrainDataset(data, cfg.replace(n_surface=512, n_near=512, n_uniform=512), 32)
+    batch = collate([ds[(10_000, i)] for i in range(len(ds))])
+    with torch.no_grad():
+        enc = model.encode(batch["image"])
+        sd_s, alb_s = model.query(enc, batch["surface_points"])
+        sd_n, _ = model.query(enc, batch["near_points"])
+        sd_u, _ = model.query(enc, batch["uniform_points"])
+    return {"acc_near": ((sd_n < 0).float() == batch["near_inside"]).float().mean().item(),
+            "acc_uniform": ((sd_u < 0).float() == batch["uniform_inside"]).float().mean().item(),
+            "surf": sd_s.abs().mean().item(),
+            "albedo": (alb_s - batch["surface_albedo"]).abs().mean().item()}
+
+
+def test_tiny_overfits_a_few_spheres(sphere_data, tmp_path):
+    cfg = TrainConfig.tiny().replace(steps=150, checkpoint_every=150, val_every=150)
+    torch.manual_seed(cfg.seed)
+    before = _probe(build_model(ModelConfig.tiny()), sphere_data, cfg)
+    rows = []
+    train(sphere_data, tmp_path / "run", ModelConfig.tiny(), cfg, progress=lambda d, t, r: rows.append(r))
+    after = _probe(load_model(tmp_path / "run" / "last.safetensors"), sphere_data, cfg)
+
+    first = np.mean([r["total"] for r in rows[:10]])
+    last = np.mean([r["total"] for r in rows[-10:]])
+    assert last < first / 4, (first, last)
+    # near-surface signs are the hard ones (the sphere prior gets most uniform samples right)
+    assert after["acc_near"] > 0.7 and after["acc_near"] > before["acc_near"] + 0.12, (before, after)
+    assert after["acc_uniform"] > 0.97
+    assert after["surf"] < before["surf"] / 3, (before, after)
+    assert after["albedo"] < before["albedo"] - 0.02, (before, after)
+    # shading learnt: L_s (weight 50) falls by an order of magnitude
+    assert np.mean([r["s"] for r in rows[-10:]]) < np.mean([r["s"] for r in rows[:10]]) / 10
+
+    run = tmp_path / "run"
+    for name in ("last.safetensors", "state.safetensors", "config.json", "log.csv", "val/step-0000150.png"):
+        assert (run / name).is_file(), name
+    with open(run / "log.csv") as fh:
+        log = list(csv.DictReader(fh))
+    assert len(log) == 150 and {"g", "l", "e", "a", "r", "vgg", "c", "s", "lr", "k", "sec_per_step"} <= set(log[0])
+    from PIL import Image
+
+    assert Image.open(run / "val" / "step-0000150.png").size == (5 * 32, 2 * 32)
+
+
+def test_resume_is_bit_for_bit(sphere_data, tmp_path):
+    cfg = TrainConfig.tiny().replace(steps=6, checkpoint_every=3)
+    train(sphere_data, tmp_path / "straight", ModelConfig.tiny(), cfg)
+    # "killed" after step 3: a run that stops there, then a resumed one to step 6
+    train(sphere_data, tmp_path / "split", ModelConfig.tiny(), cfg.replace(steps=3))
+    with pytest.raises(OutputError, match="--resume"):
+        train(sphere_data, tmp_path / "split", ModelConfig.tiny(), cfg)
+    train(sphere_data, tmp_path / "split", ModelConfig.tiny(), cfg, resume=True)
+
+    a = load_file(str(tmp_path / "straight" / "state.safetensors"))
+    b = load_file(str(tmp_path / "split" / "state.safetensors"))
+    assert a.keys() == b.keys() and any(k.startswith("adam.") for k in a)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    wa = load_file(str(tmp_path / "straight" / "last.safetensors"))
+    wb = load_file(str(tmp_path / "split" / "last.safetensors"))
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    with open(tmp_path / "split" / "log.csv") as fh:
+        assert [int(r["step"]) for r in csv.DictReader(fh)] == [1, 2, 3, 4, 5, 6]
+
+
+def test_sampler_is_a_function_of_the_step():
+    s = StepBatchSampler(10, 2, 0, 12, seed=3, rank=0, world=2)
+    full = list(s)
+    resumed = list(StepBatchSampler(10, 2, 5, 12, seed=3, rank=0, world=2))
+    assert full[5:] == resumed
+    other = list(StepBatchSampler(10, 2, 0, 12, seed=3, rank=1, world=2))
+    # within an epoch (2 steps of 4) the ranks see disjoint examples, each once
+    epoch = [i for st in full[:2] for _, i in st] + [i for st in other[:2] for _, i in st]
+    assert len(set(epoch)) == 8
+
+
+def test_corrupt_examples_are_skipped(sphere_data, tmp_path, caplog):
+    data = tmp_path / "data"
+    shutil.copytree(sphere_data, data)
+    paths = sorted(data.glob("shard-*/ex-*.npz"))
+    paths[1].write_bytes(paths[1].read_bytes()[:200])  # truncated npz
+    with np.load(paths[2]) as z:  # a missing key
+        arrays = {k: z[k] for k in z.files if k != "surface_normals"}
+    np.savez(paths[2], **arrays)
+    cfg = TrainConfig.tiny().replace(steps=2, batch_size=4, checkpoint_every=2)
+    with caplog.at_level(logging.WARNING, logger="phorhum_cli.train.data"):
+        last = train(data, tmp_path / "run", ModelConfig.tiny(), cfg)
+    assert np.isfinite(last["total"]) and last["step"] == 2
+    msgs = [r.getMessage() for r in caplog.records if "skipping corrupt example" in r.getMessage()]
+    assert any(str(paths[1]) in m for m in msgs) and any("surface_normals" in m for m in msgs)
+    with open(tmp_path / "run" / "log.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert int(rows[0]["skipped"]) >= 2
