@@ -1,0 +1,32 @@
+"""``phorhum light``: estimate the illumination code of a photo (scene or person, no detection)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def light(
+    image: Path = typer.Argument(..., help="Any photo (JPEG/PNG): a scene or a person."),
+    out: Path = typer.Option(Path("light.json"), "-o", "--out", help="Light file to write (JSON)."),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network (default: the shipped weights)."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+) -> None:
+    """Write the 16-d illumination code l the encoder reads from IMAGE (sh9 is null: no SH head)."""
+    from phorhum_cli.io.checkpoints import load_model, resolve_device
+    from phorhum_cli.io.images import load_image
+    from phorhum_cli.light import estimate_light, save_light
+
+    from .common import console
+
+    img = load_image(image)
+    dev = resolve_device(device)
+    model = load_model(checkpoint, dev)
+    code = estimate_light(model, img, dev)
+    save_light(out, code, source=str(image), checkpoint=None if checkpoint is None else str(checkpoint))
+    console.print(f"light code ({code.size} values, |l| = {float((code ** 2).sum() ** 0.5):.3f}) -> {out}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("light")(light)

@@ -1,0 +1,50 @@
+"""``phorhum relight``: re-shade a reconstruction under the light of another photo or light file."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def relight(
+    result_dir: Path = typer.Argument(..., help="A result directory of `phorhum reconstruct`."),
+    from_image: Optional[Path] = typer.Option(None, "--from", help="Photo whose illumination to use."),
+    light_file: Optional[Path] = typer.Option(None, "--light", help="Light file (from `phorhum light`)."),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output directory (default: RESULT_DIR/relit)."),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network (default: the one in result.json)."),
+    frames: int = typer.Option(8, "--frames", help="Views in the turntable strip."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output directory."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+) -> None:
+    """New shaded colours a * s(n, l_new): relit mesh, front/back renders, turntable strip."""
+    from phorhum_cli.errors import ConfigError
+    from phorhum_cli.io.checkpoints import resolve_device
+    from phorhum_cli.io.images import load_image
+    from phorhum_cli.light import estimate_light, load_light, relight_result_dir
+    from phorhum_cli.texture.bake import _resolve_model, read_result_dir
+
+    from .common import console, progress_callback
+
+    if (from_image is None) == (light_file is None):
+        raise ConfigError("pass exactly one of --from IMAGE or --light light.json")
+    if not 1 <= frames <= 64:
+        raise ConfigError(f"--frames {frames} must be between 1 and 64")
+    record, _ = read_result_dir(result_dir)
+    dev = resolve_device(device)
+    from phorhum_cli.io.checkpoints import load_model
+    model = _resolve_model(record, checkpoint, dev, None) or load_model(None, dev)
+    if from_image is not None:
+        code, source = estimate_light(model, load_image(from_image), dev), str(from_image)
+    else:
+        code, source = load_light(light_file, model.cfg.illum_dim), str(light_file)
+    with progress_callback() as cb:
+        paths = relight_result_dir(result_dir, code, out or (result_dir / "relit"), model, dev,
+                                   frames=frames, light_source=source, overwrite=overwrite, progress=cb)
+    for k in ("mesh_relit", "front", "back", "turntable", "textured_glb"):
+        if k in paths:
+            console.print(f"{k}: {paths[k]}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("relight")(relight)

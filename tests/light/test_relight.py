@@ -1,0 +1,111 @@
+"""Light codes and relighting: same code reproduces the shaded colours, another changes them."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "texture"))
+from result_fixture import make_result_dir  # noqa: E402
+
+from phorhum_cli.errors import LightError  # noqa: E402
+
+
+@pytest.fixture()
+def result(tmp_path):
+    return make_result_dir(tmp_path), tmp_path / "tiny.safetensors"
+
+
+def _model(ck):
+    from phorhum_cli.io.checkpoints import load_model
+
+    return load_model(ck)
+
+
+def test_same_code_reproduces_shaded_colours(result):
+    from phorhum_cli.light import relight_colours
+
+    d, ck = result
+    z = np.load(d / "surface.npz")
+    _, shaded = relight_colours(_model(ck), z["albedo"], z["normals"], z["code"])
+    assert np.abs(shaded - np.clip(z["albedo"] * z["shading"], 0, 1)).max() < 1e-5
+
+
+def test_other_code_changes_colours(result):
+    from phorhum_cli.light import relight_colours
+
+    d, ck = result
+    z = np.load(d / "surface.npz")
+    other = z["code"] + np.linspace(-2, 2, z["code"].size).astype(np.float32)
+    _, shaded = relight_colours(_model(ck), z["albedo"], z["normals"], other)
+    assert np.abs(shaded - np.clip(z["albedo"] * z["shading"], 0, 1)).mean() > 1e-3
+
+
+def test_light_file_roundtrip_and_bad_shapes(tmp_path):
+    from phorhum_cli.light import load_light, save_light
+
+    code = np.arange(16, dtype=np.float32) / 10
+    p = save_light(tmp_path / "l.json", code, source="x")
+    assert np.allclose(load_light(p, 16), code)
+    assert json.loads(p.read_text())["sh9"] is None
+    with pytest.raises(LightError, match="expects 8"):
+        load_light(p, 8)
+    bad = tmp_path / "bad.json"
+    for text in ("{not json", json.dumps({"code": [[1, 2], [3, 4]]}), json.dumps({"code": "abc"}),
+                 json.dumps({"format": "x"}), json.dumps({"code": [1, None]})):
+        bad.write_text(text)
+        with pytest.raises(LightError):
+            load_light(bad, 16)
+    with pytest.raises(LightError, match="does not exist"):
+        load_light(tmp_path / "missing.json")
+
+
+def test_estimate_light_from_scene_photo(tiny_checkpoint):
+    from phorhum_cli.light import estimate_light
+
+    rng = np.random.default_rng(1)
+    scene = (rng.random((120, 200, 3)) * 255).astype(np.uint8)  # wide, no person
+    code = estimate_light(_model(tiny_checkpoint), scene)
+    assert code.shape == (16,) and np.all(np.isfinite(code))
+
+
+def test_relight_result_dir_writes_everything_and_textured(result, tmp_path):
+    from phorhum_cli.light import relight_result_dir
+    from phorhum_cli.texture import bake_result_dir
+
+    d, ck = result
+    bake_result_dir(d, size=128)
+    model = _model(ck)
+    code = np.load(d / "surface.npz")["code"]
+    paths = relight_result_dir(d, code + 0.5, tmp_path / "relit", model, frames=4, size=96)
+    for k in ("mesh_relit", "front", "back", "turntable", "light", "textured_glb"):
+        assert paths[k].exists(), k
+    from PIL import Image
+    strip = np.asarray(Image.open(paths["turntable"]))
+    assert strip.shape == (48, 4 * 48, 3)
+    # No partial output on failure: wrong code size leaves nothing behind.
+    with pytest.raises(LightError):
+        relight_result_dir(d, code[:8], tmp_path / "relit2", model)
+    assert not (tmp_path / "relit2").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".relit2")]
+
+
+def test_relight_cli(result, tmp_path):
+    from typer.testing import CliRunner
+
+    from phorhum_cli.cli.app import app
+    from phorhum_cli.light import save_light
+
+    d, ck = result
+    lf = save_light(tmp_path / "l.json", np.zeros(16, np.float32))
+    r = CliRunner().invoke(app, ["relight", str(d), "--light", str(lf), "-o", str(tmp_path / "o"),
+                                 "--frames", "2", "--device", "cpu"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "o" / "relit_turntable.png").exists()
+    r = CliRunner().invoke(app, ["light", str(d / "input.png"), "-o", str(tmp_path / "m.json"),
+                                 "--checkpoint", str(ck), "--device", "cpu"])
+    assert r.exit_code == 0, r.output
+    assert len(json.loads((tmp_path / "m.json").read_text())["code"]) == 16
