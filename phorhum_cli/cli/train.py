@@ -64,6 +64,6 @@ def train(
             progress.update(task, completed=done, total=total, info=info)
 
         last = run(data, out, model_cfg, train_cfg, dev, resume=resume, vgg_weights=vgg_weights,
-                   workers=workers, init=init, progress=cb)
+                   workers=workers, init=init, progress=cb).last
     console.print(f"trained to step {int(last['step'])}: loss {last.get('total', float('nan')):.4f}; "
                   f"weights in {out / 'last.safetensors'}")

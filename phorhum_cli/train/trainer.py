@@ -45,6 +45,16 @@ LOG_FIELDS = ["step", "total", "g", "l", "e", "a", "ray_sign", "r", "vgg", "c", 
 
 
 @dataclass
+class TrainResult:
+    """What ``train`` gives back."""
+
+    last: dict[str, float]
+    """The loss terms of the last step run (with ``step``)."""
+    model: torch.nn.Module
+    """The trained network (this rank's copy; identical on every rank)."""
+
+
+@dataclass
 class DistInfo:
     rank: int = 0
     world: int = 1
@@ -86,11 +96,8 @@ def run_configs(out: Path, model_cfg: ModelConfig, train_cfg: TrainConfig, resum
 
 def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, device: torch.device | str = "cpu",
           resume: bool = False, vgg_weights: Path | None = None, workers: int = 0, init: Path | None = None,
-          progress: TrainProgress | None = None) -> dict[str, float]:
-    """Train a Phorhum network on the dataset folder ``data``, writing the run folder ``out``.
-
-    Returns the last logged loss terms (plus ``step``).
-    """
+          progress: TrainProgress | None = None) -> TrainResult:
+    """Train a Phorhum network on the dataset folder ``data``, writing the run folder ``out``."""
     out = Path(out)
     device = torch.device(device)
     dist_info, device = _init_distributed(device)
@@ -209,7 +216,7 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
             import torch.distributed as dist
 
             dist.barrier()
-    return last
+    return TrainResult(last, model)
 
 
 def _checkpoint(out: Path, model, opt, step: int, cfg: TrainConfig, model_cfg: ModelConfig, keep: bool) -> None:

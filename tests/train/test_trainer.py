@@ -106,7 +106,7 @@ def test_corrupt_examples_are_skipped(sphere_data, tmp_path, caplog):
     np.savez(paths[2], **arrays)
     cfg = TrainConfig.tiny().replace(steps=2, batch_size=4, checkpoint_every=2)
     with caplog.at_level(logging.WARNING, logger="phorhum_cli.train.data"):
-        last = train(data, tmp_path / "run", ModelConfig.tiny(), cfg)
+        last = train(data, tmp_path / "run", ModelConfig.tiny(), cfg).last
     assert np.isfinite(last["total"]) and last["step"] == 2
     msgs = [r.getMessage() for r in caplog.records if "skipping corrupt example" in r.getMessage()]
     assert any(str(paths[1]) in m for m in msgs) and any("surface_normals" in m for m in msgs)
