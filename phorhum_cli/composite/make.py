@@ -1,0 +1,92 @@
+"""``phorhum composite`` end to end: subjects (result folders or photos) + scene -> group picture."""
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+from ..errors import ConfigError, OutputError
+from .group import compose, load_subject, parse_layout, auto_layout, write_group
+
+log = logging.getLogger(__name__)
+ProgressFn = Callable[[str, int, int], None]
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".webp", ".bmp", ".tif", ".tiff"}
+
+
+def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str | Path,
+                       layout: str | Path | None = None, checkpoint: str | Path | None = None,
+                       light: str | Path | None = None, device: str = "auto", resolution: int = 256,
+                       backend: str = "auto", overwrite: bool = False,
+                       progress: ProgressFn | None = None) -> dict[str, Path]:
+    """Compose ``subjects`` into ``scene`` and write ``out`` (.png) and its companions.
+
+    Photos among ``subjects`` are reconstructed on the fly (into a temporary folder). The light
+    is the scene's code unless ``light`` (a light file) is given. Returns name -> path.
+    """
+    from ..io.checkpoints import load_model, resolve_device
+    from ..io.images import check_writable_dir, load_image
+    from ..light import estimate_light, load_light
+    from ..texture.bake import _resolve_model, read_result_dir
+
+    out = Path(out)
+    if out.suffix.lower() != ".png":
+        raise ConfigError(f"-o {out}: the group picture is written as PNG; give a .png path")
+    check_writable_dir(out.parent if str(out.parent) else Path("."))
+    if out.exists() and not overwrite:
+        raise OutputError(f"{out} already exists; pass --overwrite or choose another -o")
+    scene_rgb = load_image(scene)
+    dev = resolve_device(device)
+    if not subjects:
+        raise ConfigError("pass at least one SUBJECT (a result directory or a photo)")
+    dirs, photos = [], []
+    for s in subjects:
+        s = Path(s)
+        if s.is_file() and s.suffix.lower() in IMAGE_SUFFIXES:
+            photos.append(s)
+        else:
+            read_result_dir(s)  # MeshError now, before any work, for a folder without a mesh
+            dirs.append(s)
+    first_ck = None
+    for d in dirs:
+        rec, _ = read_result_dir(d)
+        first_ck = first_ck or rec.get("checkpoint")
+    model = _resolve_model({"checkpoint": first_ck}, checkpoint, dev, None) or load_model(None, dev)
+    code = (load_light(light, model.cfg.illum_dim) if light is not None
+            else estimate_light(model, scene_rgb, dev))
+    work = Path(tempfile.mkdtemp(prefix=".phorhum-subjects-")) if photos else None
+    try:
+        order = []
+        for s in subjects:
+            s = Path(s)
+            if s in photos:
+                from ..pipeline import reconstruct
+
+                rec = reconstruct(s, work, checkpoint=checkpoint, resolution=resolution, device=str(dev),
+                                  progress=progress, model=model)
+                order.append(Path(rec["out_dir"]))
+            else:
+                order.append(s)
+        subs = [load_subject(d) for d in order]
+        names = [s.name for s in subs]
+        if len(set(names)) != len(names):
+            for i, s in enumerate(subs):
+                s.name = f"{i}_{s.name}"
+            names = [s.name for s in subs]
+        H, W = scene_rgb.shape[:2]
+        from .group import MIN_SCENE_SIDE
+        if min(H, W) < MIN_SCENE_SIDE:
+            from ..errors import InputImageError
+            raise InputImageError(f"scene {scene} is only {W}x{H} pixels; a group picture needs at least "
+                                  f"{MIN_SCENE_SIDE}x{MIN_SCENE_SIDE}")
+        lay = auto_layout(subs, W, H)
+        if layout is not None:
+            lay = parse_layout(Path(layout), subs, lay)
+        pic = compose(scene_rgb, subs, model, code, lay, dev, backend=backend)
+        return write_group(pic, out, names, extra={"scene": str(scene),
+                                                   "light": str(light) if light else "from scene",
+                                                   "code": [float(c) for c in code]})
+    finally:
+        if work is not None:
+            shutil.rmtree(work, ignore_errors=True)
