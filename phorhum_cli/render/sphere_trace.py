@@ -1,9 +1,10 @@
 """Sphere tracing of a (learned) signed distance field inside the reconstruction box.
 
 Used by training (patch rendering losses, paper §3.2) and for validation / evaluation renders.
-All functions are batched over leading dimensions and device-agnostic. ``sdf_fn`` maps points
-(..., 3) to distances (...) with the same leading shape, e.g. ``lambda x: model.query_sdf(enc, x)``
-for points (B, N, 3).
+Device-agnostic. Rays are flat: origins, dirs (N, 3). A distance function here is a *ray* SDF,
+``sdf_fn(points (M, 3), ray (M,) long) -> (M,)``: it is told which ray each point lies on, so a
+network can sample its pixel-aligned feature once per ray (every point of a camera ray projects
+to the same pixel) and run only its MLP per step. ``point_sdf(f)`` adapts a plain f(points).
 """
 from __future__ import annotations
 
@@ -14,7 +15,32 @@ import torch.nn.functional as F
 
 from .. import camera
 
-SdfFn = Callable[[torch.Tensor], torch.Tensor]
+SdfFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def point_sdf(f: Callable[[torch.Tensor], torch.Tensor]) -> SdfFn:
+    """Ray SDF of a plain distance function f(points (M, 3)) -> (M,)."""
+    return lambda points, ray: f(points)
+
+
+class RaySdf:
+    """Ray SDF of a Phorhum network for camera rays: features sampled once per ray.
+
+    model : Phorhum; enc : its Encoding of B images; dirs : (B, N, 3) unit camera rays. Ray r of
+    the flat numbering is (b, n) = divmod(r, N). Gradients flow if called with grad enabled.
+    """
+
+    def __init__(self, model, enc, dirs: torch.Tensor) -> None:
+        B, N, _ = dirs.shape
+        self.model = model
+        # any point on the ray gives the same projection; use a point inside the volume
+        z = model.sample_features(enc, dirs * camera.SUBJECT_DISTANCE)  # (B, N, C)
+        self.z = z.reshape(B * N, -1)  # (BN, C)
+
+    def __call__(self, points: torch.Tensor, ray: torch.Tensor) -> torch.Tensor:
+        m = self.model
+        sdf, _ = m.field(self.z[ray], camera.normalise_points(points), points, m.center)
+        return sdf
 
 
 def ray_box(origins: torch.Tensor, dirs: torch.Tensor, bounds=None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -37,25 +63,27 @@ def ray_box(origins: torch.Tensor, dirs: torch.Tensor, bounds=None) -> tuple[tor
 
 @torch.no_grad()
 def sign_test(sdf_fn: SdfFn, origins: torch.Tensor, dirs: torch.Tensor, t_near: torch.Tensor,
-              t_far: torch.Tensor, n_samples: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+              t_far: torch.Tensor, n_samples: int, chunk: int = 1 << 18
+              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Minimum SDF over ``n_samples`` equally spaced points in [t_near, t_far] along each ray.
 
-    origins, dirs : (..., 3); t_near, t_far : (...).
-    Returns (d_min (...), t_min (...) where it was found, t_first (...) the first sample with
+    origins, dirs : (N, 3); t_near, t_far : (N,).
+    Returns (d_min (N,), t_min (N,) where it was found, t_first (N,) the first sample with
     d < 0, or t_far where none). No gradient: callers re-query at t_min to get one (the gradient
     of a min flows only through its argmin anyway).
     """
+    N = origins.shape[0]
     s = torch.linspace(0.0, 1.0, n_samples, device=origins.device, dtype=origins.dtype)
-    ts = t_near[..., None] + (t_far - t_near)[..., None] * s  # (..., S)
-    lead = origins.shape[:-1]
-    pts = origins[..., None, :] + ts[..., None] * dirs[..., None, :]  # (..., S, 3)
-    d = sdf_fn(pts.reshape(*lead[:-1], -1, 3) if len(lead) > 1 else pts.reshape(-1, 3))
-    d = d.reshape(*lead, n_samples).float()  # (..., S)
+    ts = t_near[:, None] + (t_far - t_near)[:, None] * s  # (N, S)
+    pts = (origins[:, None, :] + ts[..., None] * dirs[:, None, :]).reshape(-1, 3)  # (N*S, 3)
+    ray = torch.arange(N, device=origins.device).repeat_interleave(n_samples)  # (N*S,)
+    d = torch.cat([sdf_fn(pts[i:i + chunk], ray[i:i + chunk]).float()
+                   for i in range(0, pts.shape[0], chunk)]).view(N, n_samples)  # (N, S)
     d_min, i_min = d.min(dim=-1)
-    t_min = ts.gather(-1, i_min[..., None])[..., 0]
+    t_min = ts.gather(-1, i_min[:, None])[:, 0]
     neg = d < 0
     first = torch.where(neg.any(dim=-1), neg.float().argmax(dim=-1), torch.full_like(i_min, n_samples - 1))
-    t_first = ts.gather(-1, first[..., None])[..., 0]
+    t_first = ts.gather(-1, first[:, None])[:, 0]
     return d_min, t_min, t_first
 
 
@@ -65,21 +93,27 @@ def sphere_trace(sdf_fn: SdfFn, origins: torch.Tensor, dirs: torch.Tensor, t_nea
                  t_start: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Distance t to the zero level set along each ray, and whether it converged there.
 
-    origins, dirs : (..., 3) (dirs unit length); t_near, t_far : (...).
+    origins, dirs : (N, 3) (dirs unit length); t_near, t_far : (N,).
     Starts at ``t_start`` (default t_near) and steps t += d(o + t r). A learned SDF may
     overshoot into the interior; the negative distance there steps back, so the tracer
-    converges from either side. Returns (t (...) clamped to [t_near, t_far], hit (...) bool):
-    hit means |d| < eps at the final t and t_near <= t <= t_far.
+    converges from either side. Only rays still moving are queried. Returns
+    (t (N,) clamped to [t_near, t_far], hit (N,) bool: |d| < eps at t, inside the box).
     """
     t = (t_near if t_start is None else t_start).clone()
-    active = t_far > t_near
     d = torch.full_like(t, float("inf"))
-    for _ in range(n_steps):
-        d = sdf_fn(origins + t[..., None] * dirs).float().reshape(t.shape)
-        step = torch.where(active, d, torch.zeros_like(d))
-        t = torch.minimum(torch.maximum(t + step, t_near), t_far)
-        active = active & (d.abs() >= eps * 0.1)
-    d = sdf_fn(origins + t[..., None] * dirs).float().reshape(t.shape)
+    idx = torch.nonzero(t_far > t_near)[:, 0]  # active rays
+    for _ in range(n_steps + 1):
+        if idx.numel() == 0:
+            break
+        ti = t[idx]
+        di = sdf_fn(origins[idx] + ti[:, None] * dirs[idx], idx).float().to(t.dtype)
+        d[idx] = di
+        t[idx] = torch.minimum(torch.maximum(ti + di, t_near[idx]), t_far[idx])
+        idx = idx[di.abs() >= eps * 0.1]
+    # t moved once more after the last evaluation of the rays still active: re-evaluate them
+    # (converged rays took one last step of |d| < eps/10 after their final evaluation: fine)
+    if idx.numel():
+        d[idx] = sdf_fn(origins[idx] + t[idx, None] * dirs[idx], idx).float().to(t.dtype)
     hit = (d.abs() < eps) & (t_far > t_near)
     return t, hit
 
@@ -108,24 +142,23 @@ def trace_front_back(sdf_fn: SdfFn, dirs: torch.Tensor, n_sign: int, n_steps: in
                      ) -> dict[str, torch.Tensor]:
     """Sign test + front and back sphere traces of camera rays (camera at the origin).
 
-    dirs : (B, N, 3) unit. Returns a dict of (B, N) tensors: ``d_min``, ``t_min`` (sign test),
+    dirs : (N, 3) unit. Returns a dict of (N,) tensors: ``d_min``, ``t_min`` (sign test),
     ``t_front``, ``hit_front``, ``t_back``, ``hit_back`` (t along +dirs from the camera), and
-    ``t_near``, ``t_far`` (box entry / exit).
+    ``t_near``, ``t_far`` (box entry / exit). ``sdf_fn`` is called with ray indices into dirs.
     """
     origins = torch.zeros_like(dirs)
     t_near, t_far, _ = ray_box(origins, dirs)
     d_min, t_min, t_first = sign_test(sdf_fn, origins, dirs, t_near, t_far, n_sign)
-    # Front: start at the last sample before the first negative one, so a thin surface hidden
-    # between samples of a non-Lipschitz field is not stepped over.
+    # Front: start at the sample before the first negative one, so a thin surface hidden
+    # between two steps of a non-Lipschitz field is not stepped over.
     spacing = (t_far - t_near) / (n_sign - 1)
     start_f = torch.maximum(t_first - spacing, t_near)
     t_f, hit_f = sphere_trace(sdf_fn, origins, dirs, t_near, t_far, n_steps, eps, t_start=start_f)
     # Back: from behind the box back towards the camera, along -r.
-    o_back = t_far[..., None] * dirs
+    o_back = t_far[:, None] * dirs
     span = t_far - t_near
     s_b, hit_b = sphere_trace(sdf_fn, o_back, -dirs, torch.zeros_like(span), span, n_steps, eps)
-    t_b = t_far - s_b
-    return {"d_min": d_min, "t_min": t_min, "t_front": t_f, "hit_front": hit_f, "t_back": t_b,
+    return {"d_min": d_min, "t_min": t_min, "t_front": t_f, "hit_front": hit_f, "t_back": t_far - s_b,
             "hit_back": hit_b, "t_near": t_near, "t_far": t_far}
 
 
@@ -146,10 +179,10 @@ def render_views(model, enc, height: int, width: int, n_sign: int = 64, n_steps:
     dirs_all = camera.ray_directions_ndc(uv.reshape(-1, 2))  # (HW, 3)
     out = {k: [] for k in ("albedo_front", "albedo_back", "normal_front", "normal_back",
                            "mask_front", "mask_back", "depth_front")}
-    sdf_fn = lambda x: model.query_sdf(enc, x)  # noqa: E731
     for s in range(0, dirs_all.shape[0], chunk):
         dirs = dirs_all[s:s + chunk][None].expand(B, -1, 3).contiguous()  # (B, n, 3)
-        tr = trace_front_back(sdf_fn, dirs, n_sign, n_steps, eps)
+        tr = trace_front_back(RaySdf(model, enc, dirs), dirs.reshape(-1, 3), n_sign, n_steps, eps)
+        tr = {k: v.view(B, -1) for k, v in tr.items()}  # (B, n)
         found = tr["d_min"] < 0
         for side in ("front", "back"):
             t = tr[f"t_{side}"]

@@ -12,7 +12,7 @@ import torch
 import torch.nn as nn
 
 from .. import camera
-from ..render.sphere_trace import differentiable_intersection, trace_front_back
+from ..render.sphere_trace import RaySdf, differentiable_intersection, trace_front_back
 from . import losses as L
 from .config import TrainConfig
 
@@ -86,8 +86,9 @@ class PhorhumObjective(nn.Module):
         P = cfg.patch_size
         Q = R // (P * P)
         dirs = camera.ray_directions_ndc(uv)  # (B, R, 3)
-        sdf_fn = lambda x: m.query_sdf(enc, x)  # noqa: E731
-        tr = trace_front_back(sdf_fn, dirs, cfg.sign_samples, cfg.trace_steps, cfg.trace_eps)  # no grad
+        tr = trace_front_back(RaySdf(m, enc, dirs), dirs.reshape(B * R, 3), cfg.sign_samples,
+                              cfg.trace_steps, cfg.trace_eps)  # no grad
+        tr = {k_: v.view(B, R) for k_, v in tr.items()}
         d_min, t_min = tr["d_min"], tr["t_min"]
         valid = batch["patch_valid"].repeat_interleave(P * P, dim=1)  # (B, R)
         fg = batch["patch_mask"]
