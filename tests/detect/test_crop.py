@@ -111,6 +111,10 @@ def test_crop_of_off_centre_subject_places_it_like_training():
     assert abs((cb[3] - cb[1]) / 256 - camera.SUBJECT_HEIGHT_FRACTION) < 0.05
     assert abs(0.5 * (cb[0] + cb[2]) / 256 - 0.5) < 0.03
     assert abs(0.5 * (cb[1] + cb[3]) / 256 - 0.5) < 0.03
+    # The same numbers through synth's framing definition, when it is there.
+    framing = pytest.importorskip("phorhum_cli.synth.framing")
+    frac, centre = framing.framing_of_mask(r.mask > 0.5)
+    assert abs(frac - camera.SUBJECT_HEIGHT_FRACTION) < 0.05 and np.abs(centre).max() < 0.06
     # Padding uses the photo's background colour, not black or white.
     assert abs(int(r.crop[0, 0, 0]) - 30) <= 2
 
