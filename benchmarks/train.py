@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from phorhum_cli import camera  # noqa: E402
 from phorhum_cli.config import ModelConfig  # noqa: E402
 from phorhum_cli.model.phorhum import build_model, count_parameters  # noqa: E402
-from phorhum_cli.render.sphere_trace import trace_front_back  # noqa: E402
+from phorhum_cli.render.sphere_trace import RaySdf, trace_front_back  # noqa: E402
 from phorhum_cli.train.config import TrainConfig  # noqa: E402
 from phorhum_cli.train.data import StepBatchSampler, SynthTrainDataset, collate  # noqa: E402
 from phorhum_cli.train.objective import PhorhumObjective  # noqa: E402
@@ -71,7 +71,8 @@ def bench(preset: str, dev: torch.device, steps: int, batch: int | None, root: P
             dirs = camera.ray_directions_ndc(b["patch_uv"])
             _sync(dev)
             t3 = time.perf_counter()
-            trace_front_back(lambda x: model.query_sdf(enc, x), dirs, tcfg.sign_samples, tcfg.trace_steps, tcfg.trace_eps)
+            trace_front_back(RaySdf(model, enc, dirs), dirs.reshape(-1, 3), tcfg.sign_samples, tcfg.trace_steps,
+                             tcfg.trace_eps)
             _sync(dev)
             t4 = time.perf_counter()
         if i == 0:
@@ -106,9 +107,10 @@ def main() -> None:
                 batch = args.paper_batch if p == "paper" and dev.type == "cpu" else None
                 try:
                     rows.append(bench(p, dev, steps, batch, Path(tmp)))
-                except (RuntimeError, MemoryError) as exc:  # out of memory: report, go on
+                except (torch.OutOfMemoryError, MemoryError) as exc:  # out of memory: report, go on
                     print(f"{p} on {dev}: {exc.__class__.__name__}: {str(exc)[:120]}", file=sys.stderr)
-                print(_fmt(rows[-1]) if rows else "", file=sys.stderr)
+                    continue
+                print(_fmt(rows[-1]), file=sys.stderr, flush=True)
     print(f"\nTraining cost per step, torch {torch.__version__}, {torch.get_num_threads()} CPU threads\n")
     print("| preset | device | params | batch | image | patches | 3D samples | forward s | trace s | backward+Adam s | s/step | GPU GiB |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
