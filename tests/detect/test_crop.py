@@ -129,3 +129,34 @@ def test_all_finds_two_people_side_by_side():
     assert len(res) == 2
     centres = sorted(0.5 * (r.box[0] + r.box[2]) for r in res)
     assert centres[0] < 512 < centres[1]
+
+
+def test_detect_cli_writes_crop_and_json(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from phorhum_cli.cli.app import app
+
+    r = CliRunner().invoke(app, ["detect", str(_photo("pifu_ryota.png")), "-o", str(tmp_path), "--matte"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads((tmp_path / "pifu_ryota_crop.json").read_text())
+    assert meta["format"] == "phorhum-crop/1" and len(meta["box"]) == 4 and meta["transform"]["size"] == 512
+    from PIL import Image
+    crop = np.asarray(Image.open(tmp_path / "pifu_ryota_crop.png"))
+    assert crop.shape == (512, 512, 3) and (crop[:8, :8] == 255).all()  # matte: white background
+
+
+def test_detect_cli_no_person_exit_2(tmp_path):
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    p = tmp_path / "wall.png"
+    Image.fromarray(np.full((128, 128, 3), 180, np.uint8)).save(p)
+    r = subprocess.run([sys.executable, "-c", "from phorhum_cli.cli.app import main; main()", "detect", str(p),
+                        "-o", str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert "wall.png: no person found" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "out").exists()

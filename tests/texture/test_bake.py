@@ -139,3 +139,19 @@ def test_bake_cli(tmp_path):
     r = CliRunner().invoke(app, ["bake", str(d), "--size", "128", "--device", "cpu"])
     assert r.exit_code == 0, r.output
     assert (d / "mesh_textured.glb").exists() and (d / "mesh_textured.png").exists()
+
+
+def test_bake_bad_inputs_are_mesh_errors(tmp_path):
+    from phorhum_cli.errors import MeshError
+
+    plain = tmp_path / "plain.ply"
+    _sphere(2).export(plain)
+    with pytest.raises(MeshError, match="no vertex colours"):
+        bake_mesh_file(plain, tmp_path / "o", size=64)
+    junk = tmp_path / "junk.obj"
+    junk.write_text("this is not a mesh\n")
+    with pytest.raises(MeshError):
+        bake_mesh_file(junk, tmp_path / "o", size=64)
+    (tmp_path / "d").mkdir()
+    with pytest.raises(MeshError, match="not a phorhum result directory"):
+        bake_result_dir(tmp_path / "d", size=64)
