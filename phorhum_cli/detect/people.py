@@ -8,6 +8,7 @@ MediaPipe cannot be imported (it gives boxes only).
 from __future__ import annotations
 
 import logging
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,6 +43,29 @@ class Person:
     method: str = "mediapipe-pose"
     """Which detector found the person."""
     extra: dict = field(default_factory=dict)
+
+
+@contextmanager
+def _quiet_native_stderr():
+    """Silence MediaPipe's native (absl/glog/TFLite) stderr chatter; Python errors still raise."""
+    import os
+    import sys
+
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # captured stderr (pytest, CliRunner)
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(devnull)
 
 
 def _mp():
@@ -139,6 +163,12 @@ def detect_people(image_rgb: np.ndarray, multi: bool = False) -> list[Person]:
         people = _hog_people(image_rgb)
         return people if multi else people[:1]
 
+    with _quiet_native_stderr():
+        return _detect_mp(mp, image_rgb, multi)
+
+
+def _detect_mp(mp, image_rgb: np.ndarray, multi: bool) -> list[Person]:
+    H, W = image_rgb.shape[:2]
     with mp.solutions.pose.Pose(static_image_mode=True, enable_segmentation=True,
                                 model_complexity=1, min_detection_confidence=0.5) as pose:
         if not multi:
