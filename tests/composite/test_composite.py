@@ -139,3 +139,17 @@ def test_all_commands_in_help():
     out = CliRunner().invoke(app, ["--help"]).output
     for cmd in ("detect", "bake", "light", "relight", "composite"):
         assert cmd in out, cmd
+
+
+def test_photo_subject_is_reconstructed_on_the_fly(two, tmp_path, tiny_checkpoint):
+    from phorhum_cli.composite import make_group_picture
+
+    root, a, b, scene = two
+    photo = Path(__file__).resolve().parents[2] / "examples" / "pifu_ryota.png"
+    if not photo.exists():
+        pytest.skip("examples/pifu_ryota.png missing")
+    paths = make_group_picture(scene, [photo, a], tmp_path / "mixed.png", checkpoint=tiny_checkpoint,
+                               resolution=32, device="cpu", backend="raycast")
+    rec = json.loads(paths["record"].read_text())
+    assert list(rec["subjects"]) == ["pifu_ryota", "subject"]
+    assert (_png(paths["layer0"])[..., 3] > 0).sum() > 50
