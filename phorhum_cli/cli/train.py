@@ -39,16 +39,21 @@ def train(
     from ..config import ModelConfig
     from ..io.checkpoints import resolve_device
     from ..train.config import TrainConfig
+    from ..train.trainer import check_run_folder, saved_configs
     from ..train.trainer import train as run
     from .common import console
 
     rank = int(os.environ.get("RANK", "0"))
     logging.basicConfig(level=logging.INFO if rank == 0 else logging.WARNING, format="%(message)s",
                         handlers=[RichHandler(console=console, show_path=False)], force=True)
-    model_cfg = ModelConfig.preset(config)
     changes = {k: v for k, v in dict(steps=steps, batch_size=batch_size, checkpoint_every=checkpoint_every,
                                      val_every=val_every, lr=lr).items() if v is not None}
-    train_cfg = TrainConfig.preset(config).replace(**changes)
+    check_run_folder(out, resume)
+    saved = saved_configs(out) if resume else None
+    if saved is not None:  # a resumed run keeps its configs; only options given here change
+        model_cfg, train_cfg = saved[0], saved[1].replace(**changes)
+    else:
+        model_cfg, train_cfg = ModelConfig.preset(config), TrainConfig.preset(config).replace(**changes)
     dev = resolve_device(device)
 
     if rank != 0:

@@ -80,18 +80,27 @@ def _init_distributed(device: torch.device) -> tuple[DistInfo, torch.device]:
     return info, device
 
 
-def run_configs(out: Path, model_cfg: ModelConfig, train_cfg: TrainConfig, resume: bool
-                ) -> tuple[ModelConfig, TrainConfig]:
-    """The configs a run uses: the given ones, or on ``resume`` the model config saved in
-    RUN/config.json (the train config given wins, so --steps can extend a run)."""
-    cfg_path = Path(out) / "config.json"
-    if resume and cfg_path.is_file():
-        saved = json.loads(cfg_path.read_text())
-        saved_model = ModelConfig.from_json(json.dumps(saved["model"]))
-        if saved_model != model_cfg:
-            log.warning("resume: using the model config saved in %s (preset %s)", cfg_path, saved_model.name)
-        return saved_model, train_cfg
-    return model_cfg, train_cfg
+def saved_configs(out: Path) -> tuple[ModelConfig, TrainConfig] | None:
+    """The (model, train) configs stored in RUN/config.json, or None if there is none."""
+    path = Path(out) / "config.json"
+    if not path.is_file():
+        return None
+    try:
+        saved = json.loads(path.read_text())
+        return (ModelConfig.from_json(json.dumps(saved["model"])),
+                TrainConfig.from_json(json.dumps(saved["train"])))
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{path} is corrupt ({exc}); restore it or start a new run") from None
+
+
+def check_run_folder(out: Path, resume: bool) -> None:
+    """Raise OutputError unless ``out`` can take a new run (or, with ``resume``, be continued)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out} is a file; pass a folder for the run")
+    if not resume and ((out / "state.safetensors").exists() or (out / "log.csv").exists()):
+        raise OutputError(f"run folder {out} already holds a run; pass --resume to continue it "
+                          "or choose another --out")
 
 
 def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, device: torch.device | str = "cpu",
@@ -101,14 +110,14 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
     out = Path(out)
     device = torch.device(device)
     dist_info, device = _init_distributed(device)
-    model_cfg, cfg = run_configs(out, model_cfg, cfg, resume)
     state_path = out / "state.safetensors"
+    if resume and state_path.exists():
+        saved = saved_configs(out)
+        if saved is not None and saved[0] != model_cfg:
+            raise ConfigError(f"--resume: {out} was trained with model preset {saved[0].name!r}; "
+                              "pass the same --config (or use saved_configs(RUN))")
     if dist_info.main:
-        if out.exists() and not out.is_dir():
-            raise OutputError(f"--out {out} is a file; pass a folder for the run")
-        if not resume and (state_path.exists() or (out / "log.csv").exists()):
-            raise OutputError(f"run folder {out} already holds a run; pass --resume to continue it "
-                              "or choose another --out")
+        check_run_folder(out, resume)
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(json.dumps(
             {"model": json.loads(model_cfg.to_json()), "train": json.loads(cfg.to_json())}, indent=2))
@@ -172,6 +181,7 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
     last: dict[str, float] = {"step": float(start)}
     n_ckpt = start // cfg.checkpoint_every
     t_last = time.perf_counter()
+    skipped = 0  # corrupt examples met since the last log row
     try:
         for i, batch in enumerate(loader):
             step = start + i
@@ -192,8 +202,9 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
             done = step + 1
             now = time.perf_counter()
             row = {k: float(v) for k, v in terms.items()}
+            skipped += int(batch["skipped"])
             row.update(step=done, lr=lr, k=float(model.sharpness.detach()), w_g1=w_g1,
-                       sec_per_step=now - t_last, skipped=int(batch["skipped"]))
+                       sec_per_step=now - t_last, skipped=skipped)
             t_last = now
             last = row
             if not np.isfinite(row["total"]):
@@ -202,6 +213,7 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
             if dist_info.main:
                 if done % cfg.log_every == 0 or done == cfg.steps:
                     logger.write(row)
+                    skipped = 0
                 if done % cfg.checkpoint_every == 0 or done == cfg.steps:
                     n_ckpt += 1
                     _checkpoint(out, model, opt, done, cfg, model_cfg,
