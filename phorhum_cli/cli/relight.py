@@ -22,7 +22,7 @@ def relight(
     from phorhum_cli.io.checkpoints import resolve_device
     from phorhum_cli.io.images import load_image
     from phorhum_cli.light import estimate_light, load_light, relight_result_dir
-    from phorhum_cli.texture.bake import _resolve_model, read_result_dir
+    from phorhum_cli.texture.bake import resolve_model, read_result_dir
 
     from .common import console, progress_callback
 
@@ -33,7 +33,7 @@ def relight(
     record, _ = read_result_dir(result_dir)
     dev = resolve_device(device)
     from phorhum_cli.io.checkpoints import load_model
-    model = _resolve_model(record, checkpoint, dev, None) or load_model(None, dev)
+    model = resolve_model(record, checkpoint, dev, None) or load_model(None, dev)
     if from_image is not None:
         code, source = estimate_light(model, load_image(from_image), dev), str(from_image)
     else:

@@ -28,7 +28,7 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
     from ..io.checkpoints import load_model, resolve_device
     from ..io.images import check_writable_dir, load_image
     from ..light import estimate_light, load_light
-    from ..texture.bake import _resolve_model, read_result_dir
+    from ..texture.bake import resolve_model, read_result_dir
 
     out = Path(out)
     if out.suffix.lower() != ".png":
@@ -52,7 +52,7 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
     for d in dirs:
         rec, _ = read_result_dir(d)
         first_ck = first_ck or rec.get("checkpoint")
-    model = _resolve_model({"checkpoint": first_ck}, checkpoint, dev, None) or load_model(None, dev)
+    model = resolve_model({"checkpoint": first_ck}, checkpoint, dev, None) or load_model(None, dev)
     code = (load_light(light, model.cfg.illum_dim) if light is not None
             else estimate_light(model, scene_rgb, dev))
     work = Path(tempfile.mkdtemp(prefix=".phorhum-subjects-")) if photos else None

@@ -104,7 +104,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     from ..io.images import save_png
     from ..io.meshes import write_mesh
     from ..render.mesh_render import render_mesh, turn_around
-    from ..texture.bake import _upright, read_result_dir
+    from ..texture.bake import upright_transform, read_result_dir
     from .code import save_light
 
     cb = progress or (lambda *a: None)
@@ -121,7 +121,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     try:
         names = {}
         off = record.get("upright_offset")
-        tf = _upright(off if off is not None else [0.0, 0.0, 0.0])
+        tf = upright_transform(off if off is not None else [0.0, 0.0, 0.0])
         write_mesh(tmp / "mesh_relit.glb", tf(v), f, shaded)
         names["mesh_relit"] = "mesh_relit.glb"
         np.savez(tmp / "relit.npz", shading=shading, shaded=shaded, code=np.asarray(code, np.float32))

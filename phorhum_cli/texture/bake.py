@@ -215,7 +215,7 @@ def model_albedo_fn(model, image_rgb: np.ndarray, device) -> AlbedoFn:
     return fn
 
 
-def _upright(offset):
+def upright_transform(offset):
     off = np.asarray(offset, np.float64)
 
     def tf(v):
@@ -248,7 +248,7 @@ def read_result_dir(result_dir: Path) -> tuple[dict, dict]:
     return record, surf
 
 
-def _resolve_model(record: dict, checkpoint, device, model):
+def resolve_model(record: dict, checkpoint, device, model):
     """Model to query: the given one, --checkpoint, result.json's, the shipped one, or None."""
     from ..io.checkpoints import DEFAULT_WEIGHTS, load_model
 
@@ -277,7 +277,7 @@ def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", prog
     result_dir = Path(result_dir)
     record, surf = read_result_dir(result_dir)
     device = torch.device(device) if not isinstance(device, torch.device) else device
-    model = _resolve_model(record, checkpoint, device, model)
+    model = resolve_model(record, checkpoint, device, model)
     fn = None
     if model is not None:
         model = model.to(device).eval()
@@ -286,7 +286,7 @@ def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", prog
                         vertex_albedo=surf.get("albedo"), normals=surf.get("normals"),
                         max_faces=max_faces, progress=progress)
     offset = record.get("upright_offset")
-    tf = _upright(offset) if offset is not None else None
+    tf = upright_transform(offset) if offset is not None else None
     # The atlas npz keeps camera-frame vertices (relight and composite work in that frame).
     paths = write_textured(baked, result_dir, "mesh_textured", transform=tf)
     return {f"mesh_textured_{k}" if k not in ("texture",) else "albedo_atlas": p for k, p in paths.items()}
