@@ -1,8 +1,9 @@
-"""CPU ray casting of triangle meshes with Embree (through trimesh/embreex): first and last
-hits along camera rays, with barycentric coordinates for interpolating vertex attributes.
+"""CPU ray casting of triangle meshes with Embree (embreex): first and last hits along camera
+rays, with barycentric coordinates for interpolating vertex attributes.
 
 The last hit along a ray (the "inverted z-buffer" that gives PHORHUM's back albedo) is the
 first hit of the reversed ray started beyond the mesh, so both take one single-hit query.
+Without embreex, trimesh's pure-Python intersector is used (30-40x slower).
 """
 from __future__ import annotations
 
@@ -26,34 +27,54 @@ class Hits:
 
 
 class RayCaster:
-    """Embree intersector over one triangle mesh: vertices (V, 3) float, faces (F, 3) int."""
+    """Intersector over one triangle mesh: vertices (V, 3) float, faces (F, 3) int."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
-        import trimesh
-
-        self.mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64),
-                                    np.asarray(faces, dtype=np.int64), process=False)
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64)
+        # shift to the mesh centre: Embree works in float32
+        self.shift = 0.5 * (self.vertices.min(0) + self.vertices.max(0))
         try:
-            from trimesh.ray.ray_pyembree import RayMeshIntersector
+            from embreex import mesh_construction, rtcore_scene
         except ImportError:  # pragma: no cover - embreex is a declared dependency
-            log.warning("embreex not installed: ray casting falls back to the slow triangle engine")
-            from trimesh.ray.ray_triangle import RayMeshIntersector
-        self.intersector = RayMeshIntersector(self.mesh)
+            log.warning("embreex not installed: ray casting falls back to trimesh's slow intersector")
+            import trimesh
+
+            self._scene = None
+            self._tm = trimesh.Trimesh(self.vertices, self.faces, process=False)
+            return
+        self._scene = rtcore_scene.EmbreeScene()
+        mesh_construction.TriangleMesh(self._scene, (self.vertices - self.shift).astype(np.float32),
+                                       self.faces.astype(np.int32))
 
     def first_hits(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
         """Return the nearest hit of each ray: origins, dirs (N, 3) -> :class:`Hits`."""
         n = len(dirs)
-        tri, ray, loc = self.intersector.intersects_id(origins, dirs, multiple_hits=False,
-                                                       return_locations=True)
+        if self._scene is None:
+            return self._first_hits_trimesh(origins, dirs)
+        r = self._scene.run((origins - self.shift).astype(np.float32), np.asarray(dirs, dtype=np.float32), output=1)
+        face = r["primID"].astype(np.int64)
+        hit = (r["geomID"] >= 0) & (face >= 0)
+        face[~hit] = -1
+        u, v = r["u"].astype(np.float64), r["v"].astype(np.float64)
+        bary = np.where(hit[:, None], np.stack([1.0 - u - v, u, v], 1), 0.0)
+        bary = np.clip(bary, 0.0, 1.0)
+        bary[hit] /= bary[hit].sum(1, keepdims=True)
+        t = np.where(hit, r["tfar"].astype(np.float64), 0.0)
+        return Hits(hit, face, bary, t)
+
+    def _first_hits_trimesh(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
+        import trimesh
+
+        n = len(dirs)
+        tri, ray, loc = self._tm.ray.intersects_id(origins, dirs, multiple_hits=False, return_locations=True)
         face = np.full(n, -1, dtype=np.int64)
         bary = np.zeros((n, 3))
         t = np.zeros(n)
         if len(tri):
-            import trimesh
-
             face[ray] = tri
-            b = trimesh.triangles.points_to_barycentric(self.mesh.triangles[tri], loc)
-            bary[ray] = np.clip(b, 0.0, 1.0) / np.clip(b, 0.0, 1.0).sum(1, keepdims=True)
+            b = np.clip(trimesh.triangles.points_to_barycentric(self._tm.triangles[tri], loc), 0.0, 1.0)
+            bary[ray] = b / b.sum(1, keepdims=True)
             t[ray] = np.linalg.norm(loc - origins[ray], axis=1)
         return Hits(face >= 0, face, bary, t)
 
@@ -61,7 +82,7 @@ class RayCaster:
         """Return (first, last) hits of camera rays from the origin: dirs (N, 3) unit."""
         origins = np.zeros_like(dirs)
         first = self.first_hits(origins, dirs)
-        far = float(np.linalg.norm(self.mesh.vertices, axis=1).max()) + 1.0
+        far = float(np.linalg.norm(self.vertices, axis=1).max()) + 1.0
         back = self.first_hits(dirs * far, -dirs)
         back.t = np.where(back.hit, far - back.t, 0.0)
         # a ray that enters the mesh also leaves it; on the rare grazing ray where only one

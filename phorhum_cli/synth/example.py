@@ -13,6 +13,7 @@ import numpy as np
 from phorhum_cli import camera
 from phorhum_cli.errors import ConfigError
 from phorhum_cli.render import sh as SH
+from phorhum_cli.render.raycast import RayCaster
 
 from .config import TEST_HDRIS, SynthConfig
 from .scene import PlacedScene, place_subject
@@ -87,8 +88,9 @@ def _light(cfg: SynthConfig, lights: Lights, rng: np.random.Generator):
     # (sunny maps then clip a little on the lit side, as photos do)
     d = np.random.default_rng(0).normal(size=(512, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    q75 = float(np.percentile(SH.shading(d, sh9) @ np.array([0.2126, 0.7152, 0.0722]), 75))
-    exposure = float(rng.uniform(0.75, 1.2)) / max(q75, 1e-6)
+    lum = SH.shading(d, sh9) @ np.array([0.2126, 0.7152, 0.0722])
+    q75, peak = float(np.percentile(lum, 75)), float(lum.max())
+    exposure = min(float(rng.uniform(0.75, 1.2)) / max(q75, 1e-6), 1.7 / max(peak, 1e-6))
     return path, env, rot, sh9 * exposure, exposure, {"yaw": yaw, "pitch": pitch, "roll": roll}
 
 
@@ -136,6 +138,7 @@ def make_example(cfg: SynthConfig, rig: Rig, lights: Lights, index: int, subject
     dirs_hw = camera.ray_directions(r, r)
     dirs = dirs_hw.reshape(-1, 3)
     first, last = scene.caster.first_and_last_hits(dirs)
+    _fill_cracks(scene, dirs, first, last, r)
     hit = first.hit
     mask = hit.reshape(r, r)
     alb_f = np.zeros((r * r, 3))
@@ -156,6 +159,7 @@ def make_example(cfg: SynthConfig, rig: Rig, lights: Lights, index: int, subject
     shade[hit] = SH.shading(nrm[hit], sh9)
     bg, bg_meta = _background(cfg, lights, rng, env, rot, exposure, dirs_hw)
     img = np.where(hit[:, None], np.clip(alb_f * shade, 0, 1), bg.reshape(-1, 3))
+    img = _antialias_edges(scene, img.reshape(r, r, 3), mask, bg, sh9)
     timer.add("shading", time.perf_counter() - t0)
 
     # --- point samples -----------------------------------------------------------------
@@ -199,6 +203,58 @@ def make_example(cfg: SynthConfig, rig: Rig, lights: Lights, index: int, subject
         "uniform_points": upnt.astype(np.float32), "uniform_inside": u_in.astype(np.uint8),
         "meta": np.array(json.dumps(meta, sort_keys=True)),
     })
+    return out
+
+
+def _fill_cracks(scene: PlacedScene, dirs: np.ndarray, first, last, r: int) -> None:
+    """Re-cast, slightly jittered, the missed rays whose 4 neighbours all hit: Embree's
+    intersection is not watertight, and garment layers share the body's edges, so a ray
+    along an edge can slip through every layer."""
+    m = first.hit.reshape(r, r)
+    inner = np.zeros_like(m)
+    inner[1:-1, 1:-1] = m[:-2, 1:-1] & m[2:, 1:-1] & m[1:-1, :-2] & m[1:-1, 2:]
+    idx = np.flatnonzero(inner.ravel() & ~m.ravel())
+    if len(idx) == 0:
+        return
+    for jitter in ((0.13, 0.07), (-0.11, 0.17), (0.05, -0.19)):
+        d = dirs[idx] + np.array([jitter[0], jitter[1], 0.0]) / (r * camera.FOCAL)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        sub = RayCaster.first_and_last_hits(scene.caster, d)
+        ok = sub[0].hit & sub[1].hit
+        for dst, src in zip((first, last), sub):
+            sel = idx[ok]
+            dst.hit[sel], dst.face[sel], dst.bary[sel], dst.t[sel] = True, src.face[ok], src.bary[ok], src.t[ok]
+        idx = idx[~ok]
+        if len(idx) == 0:
+            return
+
+
+def _antialias_edges(scene: PlacedScene, img: np.ndarray, mask: np.ndarray, bg: np.ndarray, sh9: np.ndarray,
+                     sub: int = 3) -> np.ndarray:
+    """Return the shaded image with silhouette pixels supersampled (sub x sub rays each), as
+    a camera would blend person and background there. img, bg (R, R, 3); mask (R, R) bool."""
+    r = mask.shape[0]
+    m = np.pad(mask, 1, mode="edge")
+    edge = mask != m[:-2, 1:-1]
+    for sl in ((slice(2, None), slice(1, -1)), (slice(1, -1), slice(None, -2)), (slice(1, -1), slice(2, None))):
+        edge |= mask != m[sl]
+    ii, jj = np.nonzero(edge)
+    if len(ii) == 0:
+        return img
+    off = (np.arange(sub) + 0.5) / sub - 0.5  # sub-pixel offsets in pixels
+    oy, ox = np.meshgrid(off, off, indexing="ij")
+    u = (2.0 * (jj[:, None] + 0.5 + ox.ravel()[None]) / r - 1.0).ravel()  # (E * sub^2,)
+    v = (2.0 * (ii[:, None] + 0.5 + oy.ravel()[None]) / r - 1.0).ravel()
+    d = np.stack([u / camera.FOCAL, v / camera.FOCAL, np.ones_like(u)], 1)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    h = scene.caster.first_hits(np.zeros_like(d), d)
+    col = np.repeat(bg[ii, jj], sub * sub, axis=0)
+    if h.hit.any():
+        n = scene.normal(h.face[h.hit], h.bary[h.hit])
+        n[np.einsum("nd,nd->n", n, d[h.hit]) > 0] *= -1
+        col[h.hit] = np.clip(scene.albedo(h.face[h.hit], h.bary[h.hit]) * SH.shading(n, sh9), 0, 1)
+    out = img.copy()
+    out[ii, jj] = col.reshape(len(ii), sub * sub, 3).mean(1)
     return out
 
 

@@ -124,3 +124,16 @@ def smooth_circular(r: np.ndarray, width: int = 2) -> np.ndarray:
     for s in range(1, width + 1):
         out += np.roll(m, s, 1) + np.roll(m, -s, 1)
     return out / (2 * width + 1)
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Return area-weighted unit vertex normals (V, 3) (unreferenced vertices get +Z)."""
+    tri = vertices[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # (F, 3), |fn| = 2 area
+    out = np.zeros_like(vertices, dtype=np.float64)
+    idx = faces.ravel()
+    for d in range(3):
+        out[:, d] = np.bincount(idx, weights=np.repeat(fn[:, d], 3), minlength=len(vertices))
+    norm = np.linalg.norm(out, axis=1, keepdims=True)
+    out = np.where(norm > 1e-20, out / np.maximum(norm, 1e-20), np.array([0.0, 0.0, 1.0]))
+    return out

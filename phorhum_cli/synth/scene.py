@@ -18,6 +18,7 @@ from phorhum_cli import camera
 from phorhum_cli.render.raycast import RayCaster
 
 from .framing import distance_for_height, framing_of_points
+from .garments import vertex_normals
 from .subject import Subject
 
 log = logging.getLogger(__name__)
@@ -28,6 +29,11 @@ camera and its left hand is on the image's right."""
 
 WINDING_ACCURACY = 1.0
 """Beta of Warp's fast winding number (dipole approximation accuracy)."""
+
+VISIBILITY_NUDGE = 1.5e-3
+"""Outward offset (m) of a vertex before its inside-another-component test: the fast winding
+number needs a point off the own surface; garments are >= 3 mm thick and the skin
+under them is hidden by construction (not queried)."""
 
 _wp = None
 _kernel = None
@@ -132,8 +138,6 @@ class PlacedScene:
     """
 
     def __init__(self, subject: Subject, placement: Placement) -> None:
-        import trimesh
-
         verts, faces, norms, mats, fcomp, hidden = [], [], [], [], [], []
         off = 0
         R, t = placement.rotation, placement.translation
@@ -141,7 +145,7 @@ class PlacedScene:
             used, inv = np.unique(c.faces, return_inverse=True)
             lf = inv.reshape(-1, 3)
             v = c.vertices[used] @ R.T + t
-            n = trimesh.Trimesh(v, lf, process=False).vertex_normals
+            n = vertex_normals(v, lf)
             verts.append(v)
             norms.append(np.asarray(n))
             mats.append(c.matcoords[used])
@@ -216,10 +220,14 @@ class PlacedScene:
 
     def barycentric(self, face: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Return barycentric weights (N, 3) of points on their faces."""
-        import trimesh
-
-        b = trimesh.triangles.points_to_barycentric(self.vertices[self.faces[face]], points)
-        b = np.clip(np.nan_to_num(b, nan=1.0 / 3.0), 0.0, 1.0)
+        tri = self.vertices[self.faces[face]]  # (N, 3, 3)
+        e0, e1, ep = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], points - tri[:, 0]
+        d00, d01, d11 = (e0 * e0).sum(1), (e0 * e1).sum(1), (e1 * e1).sum(1)
+        d20, d21 = (ep * e0).sum(1), (ep * e1).sum(1)
+        den = np.where(np.abs(d00 * d11 - d01 * d01) > 1e-30, d00 * d11 - d01 * d01, 1e-30)
+        v = (d11 * d20 - d01 * d21) / den
+        w = (d00 * d21 - d01 * d20) / den
+        b = np.clip(np.stack([1.0 - v - w, v, w], 1), 0.0, 1.0)
         return b / np.maximum(b.sum(1, keepdims=True), 1e-12)
 
     def sample_visible_surface(self, rng: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -247,10 +255,10 @@ class PlacedScene:
         return p, f, b
 
     def visible_vertex_mask(self) -> np.ndarray:
-        """Return (V,) bool: vertices not inside another component (nudged 1.5 mm outward);
+        """Return (V,) bool: vertices not inside another component (nudged VISIBILITY_NUDGE outward);
         vertices hidden by construction (``known_hidden``) are not queried."""
         vis = ~self.known_hidden
         q = np.flatnonzero(vis)
-        inside, _, _ = self.query(self.vertices[q] + 1.5e-3 * self.normals[q])
+        inside, _, _ = self.query(self.vertices[q] + VISIBILITY_NUDGE * self.normals[q])
         vis[q[inside]] = False
         return vis

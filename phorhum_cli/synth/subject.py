@@ -122,11 +122,8 @@ class Rig:
 
     def body(self, pose: PoseParams, phenotype: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return posed (vertices (V, 3), vertex normals (V, 3), bone poses (B, 4, 4))."""
-        import trimesh
-
         v, bones = self._forward(pose, phenotype)
-        n = trimesh.Trimesh(v, self.faces, process=False).vertex_normals
-        return v, np.asarray(n), bones
+        return v, G.vertex_normals(v, self.faces), bones
 
 
 def _chain_coordinate(p: np.ndarray, joints: list[np.ndarray]) -> np.ndarray:

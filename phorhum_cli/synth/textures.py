@@ -85,7 +85,7 @@ class Material:
         if self.pattern in ("solid", "skin", "hair", "eye"):
             out = np.repeat(c[:1], n, axis=0)
             if self.pattern == "skin":  # blotchy redness and freckle-scale variation
-                t = fbm(p / 0.04, self.seed)[:, None]
+                t = fbm(p / 0.04, self.seed, octaves=2)[:, None]
                 out = out * (1.0 + 0.10 * (t - 0.5)) + np.array([0.03, -0.01, -0.01]) * (t - 0.5)
             elif self.pattern == "hair":  # strands along the axis, streaks across it
                 q = p / np.array([0.004, 0.004, 0.004])
