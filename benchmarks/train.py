@@ -72,7 +72,7 @@ def bench(preset: str, dev: torch.device, steps: int, batch: int | None, root: P
             _sync(dev)
             t3 = time.perf_counter()
             trace_front_back(RaySdf(model, enc, dirs), dirs.reshape(-1, 3), tcfg.sign_samples, tcfg.trace_steps,
-                             tcfg.trace_eps)
+                             tcfg.trace_eps, only=b["patch_mask"].reshape(-1) > 0.5)
             _sync(dev)
             t4 = time.perf_counter()
         if i == 0:

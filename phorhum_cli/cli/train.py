@@ -28,6 +28,7 @@ def train(
     workers: int = typer.Option(2, "--workers", min=0, help="Data loading processes."),
     init: Optional[Path] = typer.Option(None, "--init", exists=True, dir_okay=False, help="Start from these weights (.safetensors) instead of a fresh network."),
     lr: Optional[float] = typer.Option(None, "--lr", help="Initial learning rate (default: the preset's)."),
+    threads: int = typer.Option(0, "--threads", min=0, help="CPU threads of torch per process (0 = torch's default; on a busy machine 1 is often fastest)."),
 ) -> None:
     """Train on DIR, writing RUN/last.safetensors (use with --checkpoint), RUN/log.csv and RUN/val/."""
     import logging
@@ -43,6 +44,10 @@ def train(
     from ..train.trainer import train as run
     from .common import console
 
+    import torch
+
+    if threads:
+        torch.set_num_threads(threads)
     rank = int(os.environ.get("RANK", "0"))
     logging.basicConfig(level=logging.INFO if rank == 0 else logging.WARNING, format="%(message)s",
                         handlers=[RichHandler(console=console, show_path=False)], force=True)

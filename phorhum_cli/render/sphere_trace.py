@@ -125,38 +125,46 @@ def differentiable_intersection(model, enc, x_t: torch.Tensor, dirs: torch.Tenso
         x_hat = x_t - r / (n_t . r) * d(x_t),
 
     with x_t and n_t held constant and d(x_t) carrying the gradient (value of x_hat == x_t at
-    convergence). x_t, dirs : (B, N, 3) -> (x_hat (B, N, 3), sdf at x_t (B, N), n_t (B, N, 3)).
+    convergence). One network pass. ``model`` needs ``query(enc, points) -> (sdf, albedo)``.
+    x_t, dirs : (B, N, 3) -> (x_hat (B, N, 3), d(x_t) (B, N) with gradient, n_t (B, N, 3) detached).
     """
-    x_t = x_t.detach()
-    _, _, n_t = model.query_with_normals(enc, x_t, create_graph=False)
+    with torch.enable_grad():
+        p = x_t.detach().requires_grad_(True)
+        d, _ = model.query(enc, p)  # (B, N), with gradient to parameters
+        (n_t,) = torch.autograd.grad(d.sum(), p, retain_graph=True)
     n_t = n_t.detach()
-    d = model.query_sdf(enc, x_t)  # (B, N), with gradient to parameters
     denom = (n_t * dirs).sum(dim=-1)
     # Grazing rays (n . r ~ 0) would explode; keep the sign but bound the magnitude.
     denom = torch.where(denom.abs() < 0.05, torch.where(denom < 0, -0.05, 0.05) * torch.ones_like(denom), denom)
-    x_hat = x_t - dirs / denom[..., None] * d[..., None]
+    x_hat = p.detach() - dirs / denom[..., None] * d[..., None]
     return x_hat, d, n_t
 
 
-def trace_front_back(sdf_fn: SdfFn, dirs: torch.Tensor, n_sign: int, n_steps: int, eps: float
-                     ) -> dict[str, torch.Tensor]:
+def trace_front_back(sdf_fn: SdfFn, dirs: torch.Tensor, n_sign: int, n_steps: int, eps: float,
+                     only: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """Sign test + front and back sphere traces of camera rays (camera at the origin).
 
-    dirs : (N, 3) unit. Returns a dict of (N,) tensors: ``d_min``, ``t_min`` (sign test),
-    ``t_front``, ``hit_front``, ``t_back``, ``hit_back`` (t along +dirs from the camera), and
-    ``t_near``, ``t_far`` (box entry / exit). ``sdf_fn`` is called with ray indices into dirs.
+    dirs : (N, 3) unit; only : (N,) bool, rays worth tracing (default all). Only rays whose
+    sign test found a surface (d_min <= 0) and in ``only`` are sphere traced; the others get
+    hit = False. Returns a dict of (N,) tensors: ``d_min``, ``t_min`` (sign test), ``t_front``,
+    ``hit_front``, ``t_back``, ``hit_back`` (t along +dirs from the camera), and ``t_near``,
+    ``t_far`` (box entry / exit). ``sdf_fn`` is called with ray indices into dirs.
     """
     origins = torch.zeros_like(dirs)
     t_near, t_far, _ = ray_box(origins, dirs)
     d_min, t_min, t_first = sign_test(sdf_fn, origins, dirs, t_near, t_far, n_sign)
+    trace = d_min <= 0
+    if only is not None:
+        trace = trace & only
+    t_end = torch.where(trace, t_far, t_near)  # t_end == t_near: not traced
     # Front: start at the sample before the first negative one, so a thin surface hidden
     # between two steps of a non-Lipschitz field is not stepped over.
     spacing = (t_far - t_near) / (n_sign - 1)
     start_f = torch.maximum(t_first - spacing, t_near)
-    t_f, hit_f = sphere_trace(sdf_fn, origins, dirs, t_near, t_far, n_steps, eps, t_start=start_f)
+    t_f, hit_f = sphere_trace(sdf_fn, origins, dirs, t_near, t_end, n_steps, eps, t_start=start_f)
     # Back: from behind the box back towards the camera, along -r.
     o_back = t_far[:, None] * dirs
-    span = t_far - t_near
+    span = t_end - t_near
     s_b, hit_b = sphere_trace(sdf_fn, o_back, -dirs, torch.zeros_like(span), span, n_steps, eps)
     return {"d_min": d_min, "t_min": t_min, "t_front": t_f, "hit_front": hit_f, "t_back": t_far - s_b,
             "hit_back": hit_b, "t_near": t_near, "t_far": t_far}

@@ -86,25 +86,28 @@ class PhorhumObjective(nn.Module):
         P = cfg.patch_size
         Q = R // (P * P)
         dirs = camera.ray_directions_ndc(uv)  # (B, R, 3)
-        tr = trace_front_back(RaySdf(m, enc, dirs), dirs.reshape(B * R, 3), cfg.sign_samples,
-                              cfg.trace_steps, cfg.trace_eps)  # no grad
-        tr = {k_: v.view(B, R) for k_, v in tr.items()}
-        d_min, t_min = tr["d_min"], tr["t_min"]
         valid = batch["patch_valid"].repeat_interleave(P * P, dim=1)  # (B, R)
         fg = batch["patch_mask"]
-        # Ray sign test vs the mask; the gradient of the min flows through its argmin.
-        d_min_g = m.query_sdf(enc, t_min[..., None] * dirs)
-        terms["ray_sign"] = L.sign_loss(d_min_g, fg, k, valid)
-        total = cfg.w_ray_sign * terms["ray_sign"]
-
+        wanted = (fg > 0.5) & (valid > 0.5)  # only foreground rays of kept patches are traced
+        tr = trace_front_back(RaySdf(m, enc, dirs), dirs.reshape(B * R, 3), cfg.sign_samples,
+                              cfg.trace_steps, cfg.trace_eps, only=wanted.reshape(-1))  # no grad
+        tr = {k_: v.view(B, R) for k_, v in tr.items()}
+        d_min, t_min = tr["d_min"], tr["t_min"]
         sel = (d_min <= 0) & (fg > 0.5) & (valid > 0.5)  # R_G: found a surface where one is expected
-        t_f, t_b = tr["t_front"], tr["t_back"]
         mf, mb = sel & tr["hit_front"], sel & tr["hit_back"]
         with torch.no_grad():
             terms["hit_front"] = mf.float().sum() / (fg * valid).sum().clamp(min=1)
 
-        xf, _, _ = differentiable_intersection(m, enc, t_f[..., None] * dirs, dirs)
-        xb, _, _ = differentiable_intersection(m, enc, t_b[..., None] * dirs, -dirs)
+        # One network pass at the front hits, back hits and sign-test minima: Yariv's
+        # differentiable hits for the first two, d(argmin) for the ray sign test (the
+        # gradient of a min flows through its argmin).
+        x_t = torch.cat([tr["t_front"][..., None] * dirs, tr["t_back"][..., None] * dirs,
+                         t_min[..., None] * dirs], 1)  # (B, 3R, 3)
+        x_hat, d_t, _ = differentiable_intersection(m, enc, x_t, torch.cat([dirs, -dirs, dirs], 1))
+        xf, xb = x_hat[:, :R], x_hat[:, R:2 * R]
+        terms["ray_sign"] = L.sign_loss(d_t[:, 2 * R:], fg, k, valid)
+        total = cfg.w_ray_sign * terms["ray_sign"]
+
         _, alb_f, n_f = m.query_with_normals(enc, xf, create_graph=True)
         _, alb_b = m.query(enc, xb)
         gt_f, gt_b = batch["patch_albedo_front"], batch["patch_albedo_back"]

@@ -93,6 +93,9 @@ class SphereModel(nn.Module):
     def query_sdf(self, enc, x):
         return (x - self.center).norm(dim=-1) - self.radius
 
+    def query(self, enc, x):
+        return self.query_sdf(enc, x), None
+
     def query_with_normals(self, enc, x, create_graph=False):
         with torch.enable_grad():
             p = x if x.requires_grad else x.detach().requires_grad_(True)
