@@ -7,6 +7,7 @@ it is inside any component). Everything here is in Anny's body frame (Z up, metr
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from dataclasses import dataclass, field
@@ -15,7 +16,7 @@ import numpy as np
 
 from . import garments as G
 from .pose import PoseParams, pose_matrices, sample_pose
-from .textures import EYE_MATERIAL, Material, hair_material, random_garment_material, skin_material
+from .textures import Material, hair_material, random_garment_material, skin_material
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +103,18 @@ class Rig:
         mesh = trimesh.Trimesh(self.rest, self.faces, process=False)
         lab = trimesh.graph.connected_component_labels(mesh.face_adjacency, len(self.faces))
         self.skin_faces = lab == np.argmax(np.bincount(lab))
+        # face landmarks (rest pose) for lips, brows and irises: the two eyeballs are the two
+        # smallest closed parts, the mouth cavity the remaining one
+        counts = np.bincount(lab)
+        parts = [c for c in np.argsort(counts) if c != np.argmax(counts)]
+        def part_vertices(c: int) -> np.ndarray:
+            return self.rest[np.unique(self.faces[lab == c])]
+        eyes = sorted((part_vertices(c) for c in parts[:2]), key=lambda q: -q[:, 0].mean())
+        self.eye_centres = np.array([e.mean(0) for e in eyes])
+        self.eye_radius = float(np.mean([np.linalg.norm(e - e.mean(0), axis=1).max() for e in eyes]))
+        mouth = part_vertices(parts[2]) if len(parts) > 2 else None
+        self.mouth = (np.array([0.0, mouth[:, 1].min(), mouth[:, 2].mean()]) if mouth is not None
+                      else np.array([0.0, self.eye_centres[:, 1].mean(), self.eye_centres[:, 2].mean() - 0.07]))
         # limb chain coordinate
         self.limb_s = np.zeros(len(self.rest))
         pos = {n: bones[i, :3, 3] for i, n in enumerate(self.bone_labels)}
@@ -166,7 +179,8 @@ def sample_outfit(rng: np.random.Generator) -> dict:
                    "leg_s": float({"trousers": u(1.85, 1.97), "shorts": u(0.3, 0.9), "skirt": u(0.5, 1.6), "dress": u(0.6, 1.9)}[bottom]),
                    "thickness": float(u(0.004, 0.009)), "loose": float(u(0.0, 0.06)), "flare": float(u(0.0, 0.06))},
         "shoes": {"kind": str(rng.choice(["none", "shoes", "boots"], p=[0.08, 0.77, 0.15])), "thickness": float(u(0.006, 0.014))},
-        "hair": {"kind": hair, "volume": float(u(0.008, 0.035)), "length": float(u(0.05, 0.4))},
+        "hair": {"kind": hair, "volume": float(u(0.008, 0.035)), "length": float(u(0.05, 0.4)),
+                 "hairline": float(u(0.022, 0.035) if rng.random() < 0.3 else u(0.04, 0.06))},
     }
 
 
@@ -181,9 +195,18 @@ def generate_subject(rng: np.random.Generator, rig: Rig, subject_id: str) -> Sub
             break
     outfit = sample_outfit(rng)
     skin, tone = skin_material(rng)
+    hmat = hair_material(rng)
+    skin = dataclasses.replace(skin, params={
+        "lips": [float(rig.mouth[0]), float(rig.mouth[1]), float(rig.mouth[2]), 0.024, 0.0095],
+        "brows": [[float(x) for x in c] for c in rig.eye_centres], "eye_radius": rig.eye_radius,
+        "brow_color": [float(x) for x in np.asarray(hmat.colors[0]) * 0.8],
+        "lip_color": [float(x) for x in np.asarray(skin.colors[0]) * np.array(rng.uniform([0.75, 0.5, 0.5], [0.9, 0.65, 0.65]))]})
+    iris = tuple(float(x) for x in [(0.25, 0.15, 0.08), (0.12, 0.07, 0.04), (0.25, 0.35, 0.5), (0.3, 0.35, 0.2)][int(rng.integers(4))])
+    eye_mat = Material("eye", ((0.85, 0.82, 0.78), iris, (0.02, 0.02, 0.02)), grain=0.0,
+                       params={"centres": rig.eye_centres.tolist(), "radius": rig.eye_radius})
     F, rest, reg, s = rig.faces, rig.rest, rig.region, rig.limb_s
     comps = [Component("skin", v, F[rig.skin_faces], rest, skin),
-             Component("eyes", v, F[~rig.skin_faces], rest, EYE_MATERIAL)]
+             Component("eyes", v, F[~rig.skin_faces], rest, eye_mat)]
     names: list[str] = []
     covered = np.zeros(len(v), dtype=bool)  # skin vertices under a shell
 
@@ -251,10 +274,10 @@ def generate_subject(rng: np.random.Generator, rig: Rig, subject_id: str) -> Sub
     # hair
     hr = outfit["hair"]
     if hr["kind"] != "bald":
-        hmat = hair_material(rng)
         hz, hy = rig.eye_z, rig.head_pos[1]
         on_head = reg == "head"
-        scalp = on_head & ((z > hz + 0.045) | ((rest[:, 1] > hy + 0.02) & (z > hz - (0.1 if hr["kind"] != "buzz" else 0.06))))
+        hairline = hr["hairline"] if hr["kind"] != "buzz" else max(hr["hairline"], 0.05)
+        scalp = on_head & ((z > hz + hairline) | ((rest[:, 1] > hy + 0.02) & (z > hz - (0.1 if hr["kind"] != "buzz" else 0.06))))
         vol = 0.003 if hr["kind"] == "buzz" else hr["volume"]
         top_boost = np.clip((z - hz) / 0.15, 0, 1) * (0.0 if hr["kind"] == "buzz" else 0.01)
         shell("hair", scalp, vol + top_boost, 3 if hr["kind"] == "buzz" else 10, hmat)

@@ -21,6 +21,8 @@ HAIR_COLOURS = np.array([
     [20, 16, 14], [45, 30, 22], [80, 55, 35], [120, 80, 45], [150, 70, 35],
     [190, 150, 90], [220, 190, 130], [150, 148, 145], [200, 200, 198],
 ], dtype=np.float64) / 255.0
+HAIR_WEIGHTS = np.array([0.25, 0.25, 0.15, 0.1, 0.06, 0.08, 0.04, 0.05, 0.02])
+"""Rough frequencies of the hair colours above (dark hair is the most common)."""
 
 PATTERNS = ("solid", "stripes", "checks", "plaid", "noise", "dots", "denim", "motif")
 
@@ -73,6 +75,9 @@ class Material:
     """Amplitude of the fine multiplicative fabric/skin grain."""
     params: dict = field(default_factory=dict)
 
+    def _face(self, p: np.ndarray, out: np.ndarray) -> np.ndarray:
+        return _face_overlay(p, out, self.params) if self.params else out
+
     def evaluate(self, coords: np.ndarray) -> np.ndarray:
         """Return albedo (N, 3) in [0, 1] at material coordinates coords (N, 3) metres."""
         c = np.asarray(self.colors, dtype=np.float64)
@@ -87,6 +92,13 @@ class Material:
             if self.pattern == "skin":  # blotchy redness and freckle-scale variation
                 t = fbm(p / 0.04, self.seed, octaves=2)[:, None]
                 out = out * (1.0 + 0.10 * (t - 0.5)) + np.array([0.03, -0.01, -0.01]) * (t - 0.5)
+                out = self._face(p, out)
+            elif self.pattern == "eye" and "centres" in self.params:  # sclera, iris, pupil
+                cen = np.asarray(self.params["centres"])
+                k = np.argmin(np.linalg.norm(p[:, None] - cen[None], axis=2), axis=1)
+                front = -(p[:, 1] - cen[k, 1]) / self.params["radius"]  # the eyes look down -Y
+                out = np.where((front > 0.72)[:, None], c[1], out)
+                out = np.where((front > 0.93)[:, None], c[2], out)
             elif self.pattern == "hair":  # strands along the axis, streaks across it
                 q = p / np.array([0.004, 0.004, 0.004])
                 q = q - np.outer(q @ axis, axis) * 0.97
@@ -143,6 +155,24 @@ class Material:
         return np.clip(out, 0.0, 1.0)
 
 
+def _face_overlay(p: np.ndarray, out: np.ndarray, params: dict) -> np.ndarray:
+    """Paint lips and eyebrows (rest-pose face landmarks in ``params``) over skin albedo."""
+    if "lips" in params:
+        cx, cy, cz, hw, hh = params["lips"]
+        e = ((p[:, 0] - cx) / hw) ** 2 + ((p[:, 2] - cz) / hh) ** 2
+        lips = (e < 1.0) & (p[:, 1] < cy + 0.012)
+        out = np.where(lips[:, None], np.asarray(params["lip_color"]), out)
+    if "brows" in params:
+        r = params["eye_radius"]
+        for cx, cy, cz in params["brows"]:
+            dx = p[:, 0] - cx
+            zc = cz + 1.45 * r + 0.004 * (1 - (dx / (1.6 * r)) ** 2)
+            brow = (np.abs(dx) < 1.6 * r) & (np.abs(p[:, 2] - zc) < 0.22 * r + 0.1 * r * (dx * np.sign(cx) < 0))
+            brow &= p[:, 1] < cy + 0.3 * r
+            out = np.where(brow[:, None], np.asarray(params["brow_color"]), out)
+    return out
+
+
 def _random_colour(rng: np.random.Generator, dark: bool | None = None) -> tuple[float, float, float]:
     """Draw a garment colour: HSV with a bias to the muted tones clothes have."""
     import colorsys
@@ -192,9 +222,7 @@ def hair_material(rng: np.random.Generator) -> Material:
     if rng.random() < 0.06:
         col = np.array(_random_colour(rng))
     else:
-        col = HAIR_COLOURS[int(rng.integers(len(HAIR_COLOURS)))] * rng.uniform(0.85, 1.15)
+        col = HAIR_COLOURS[int(rng.choice(len(HAIR_COLOURS), p=HAIR_WEIGHTS))] * rng.uniform(0.85, 1.15)
     return Material("hair", (tuple(float(v) for v in np.clip(col, 0, 1)),), axis=(0.0, 0.0, 1.0),
                     seed=int(rng.integers(1 << 30)), grain=0.0)
 
-
-EYE_MATERIAL = Material("eye", ((0.22, 0.18, 0.16),), grain=0.0)
