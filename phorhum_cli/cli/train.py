@@ -22,6 +22,7 @@ def train(
     batch_size: Optional[int] = typer.Option(None, "--batch-size", help="Examples per step and per process."),
     resume: bool = typer.Option(False, "--resume", help="Continue RUN from its last checkpoint, bit for bit."),
     checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="Write RUN/last + RUN/state every K steps."),
+    keep_every: Optional[int] = typer.Option(None, "--keep-every", help="Also keep RUN/step-XXXXXXX.safetensors every N checkpoints (0 = never)."),
     val_every: Optional[int] = typer.Option(None, "--val-every", help="Validation render every M steps (0 = never)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N (torchrun: one GPU per process)."),
     vgg_weights: Optional[Path] = typer.Option(None, "--vgg-weights", exists=True, dir_okay=False, help="VGG16 .safetensors for the perceptual loss (default: 1 - SSIM)."),
@@ -52,7 +53,7 @@ def train(
     logging.basicConfig(level=logging.INFO if rank == 0 else logging.WARNING, format="%(message)s",
                         handlers=[RichHandler(console=console, show_path=False)], force=True)
     changes = {k: v for k, v in dict(steps=steps, batch_size=batch_size, checkpoint_every=checkpoint_every,
-                                     val_every=val_every, lr=lr).items() if v is not None}
+                                     keep_every=keep_every, val_every=val_every, lr=lr).items() if v is not None}
     check_run_folder(out, resume)
     saved = saved_configs(out) if resume else None
     if saved is not None:  # a resumed run keeps its configs; only options given here change

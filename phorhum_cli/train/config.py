@@ -93,11 +93,11 @@ class TrainConfig:
     # --- bookkeeping -----------------------------------------------------------------------
     amp: str = "bf16"
     """Autocast dtype on CUDA: bf16, fp16 or off. Ignored on CPU (always fp32)."""
-    checkpoint_every: int = 1000
+    checkpoint_every: int = 500
     """Write RUN/last.safetensors + RUN/state.safetensors every this many steps."""
     keep_every: int = 10
     """Also keep RUN/step-XXXXXXX.safetensors every this many checkpoints (0 = never)."""
-    val_every: int = 5000
+    val_every: int = 1000
     """Write a validation render RUN/val/step-XXXXXXX.png every this many steps (0 = never)."""
     val_resolution: int = 64
     """Side (pixels) of each validation render."""
