@@ -50,7 +50,24 @@ def register(app: typer.Typer) -> None:
         vps = views_per_subject if views_per_subject is not None else (5 if split == "test" else 1)
         cfg = SynthConfig(out=out, count=count, seed=seed, split=split, resolution=resolution, workers=workers,
                           shard_index=si, shard_count=sn, views_per_subject=vps, hdri_dir=hd)
-        with progress_callback() as cb:
+        if console.is_terminal:
+            with progress_callback() as cb:
+                written = generate_dataset(cfg, cb)
+        else:  # a log file: one plain line every 30 s instead of a live bar
+            import time
+
+            t0, last = time.time(), [0.0, None]
+
+            def cb(desc: str, done: int, total: int) -> None:
+                now = time.time()
+                if last[1] is None:
+                    last[1] = done
+                if now - last[0] >= 30 or done == total:
+                    rate = (done - last[1]) / max(now - t0, 1e-9)
+                    eta = (total - done) / rate if rate > 0 else float("nan")
+                    console.print(f"{desc}: {done}/{total} examples, {rate:.2f} ex/s, eta {eta / 60:.1f} min")
+                    last[0] = now
+
             written = generate_dataset(cfg, cb)
         console.print(f"synth: wrote {len(written)} examples to {out}")
         if preview:
