@@ -113,14 +113,21 @@ def place_subject(points: np.ndarray, rng: np.random.Generator, yaw: float | Non
     height = float(p[:, 1].max() - p[:, 1].min())
     frac = camera.SUBJECT_HEIGHT_FRACTION * (1.0 + rng.uniform(-fraction_jitter, fraction_jitter))
     d = distance_for_height(height, frac)
-    d = float(np.clip(d, camera.SUBJECT_DISTANCE - distance_jitter, camera.SUBJECT_DISTANCE + distance_jitter))
+    dmin, dmax = camera.SUBJECT_DISTANCE - distance_jitter, camera.SUBJECT_DISTANCE + distance_jitter
+    d = float(np.clip(d, dmin, dmax))
     target = rng.uniform(-centre_jitter, centre_jitter, 2)
     mid = 0.5 * (p.min(0) + p.max(0))
-    t = np.array([-mid[0], -mid[1], d - 0.5 * (p[:, 2].min() + p[:, 2].max())])
-    for _ in range(3):  # the projection is not linear in the shift: refine the centre
+    t = np.array([-mid[0], -mid[1], 0.0])
+    for _ in range(3):  # perspective: the measured framing differs from the thin-object guess
+        t[2] = d - mid[2]
+        for _ in range(2):  # the projection is not linear in the shift: refine the centre
+            f, c = framing_of_points(p + t)
+            t[:2] += (target - c) * d / camera.FOCAL
         f, c = framing_of_points(p + t)
-        depth = t[2] + mid[2]
-        t[:2] += (target - c) * depth / camera.FOCAL
+        d = float(np.clip(d * f / frac, dmin, dmax))
+    t[2] = d - mid[2]
+    f, c = framing_of_points(p + t)
+    t[:2] += (target - c) * d / camera.FOCAL
     lo, hi = camera.box_bounds()
     q = p + t
     margin = 0.01

@@ -160,7 +160,7 @@ def sample_phenotype(rng: np.random.Generator) -> dict:
     gender = rng.uniform(0.0, 0.2) if g < 0.45 else rng.uniform(0.8, 1.0) if g < 0.9 else rng.uniform(0.2, 0.8)
     age = rng.uniform(0.34, 0.45) if rng.random() < 0.15 else rng.uniform(0.45, 0.95)
     return {"gender": float(gender), "age": float(age), "muscle": float(rng.uniform(0.15, 0.85)),
-            "weight": float(np.clip(rng.normal(0.45, 0.18), 0.05, 0.95)), "height": float(rng.uniform(0.3, 0.9)),
+            "weight": float(np.clip(rng.normal(0.45, 0.18), 0.05, 0.95)), "height": float(rng.uniform(0.15, 0.8)),
             "proportions": float(rng.uniform(0.2, 0.8))}
 
 
