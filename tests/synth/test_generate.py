@@ -95,3 +95,14 @@ def test_corrupt_example_raises_dataset_error(tmp_path):
         load_example(bad)
     with pytest.raises(DatasetError, match="missing"):
         load_example(tmp_path / "nope.npz")
+
+
+@pytest.mark.slow
+def test_dataloader_batches(train_dir):
+    import torch
+
+    from phorhum_cli.synth.dataset import SynthDataset
+
+    batch = next(iter(torch.utils.data.DataLoader(SynthDataset(train_dir), batch_size=2)))
+    assert batch["image"].shape == (2, 3, 48, 48) and batch["sh9"].shape == (2, 9, 3)
+    assert batch["uniform_points"].shape == (2, 64, 3) and len(batch["meta"]) == 2
