@@ -1,7 +1,6 @@
 """Sphere tracing against an analytic sphere: depths, misses, and the Yariv gradient."""
 from __future__ import annotations
 
-import numpy as np
 import torch
 import torch.nn as nn
 
