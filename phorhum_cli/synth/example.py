@@ -170,15 +170,15 @@ def make_example(cfg: SynthConfig, rig: Rig, lights: Lights, index: int, subject
     npnt, _, _ = scene.sample_visible_surface(rng, cfg.n_near)
     sig = np.asarray(cfg.near_sigmas)[rng.integers(len(cfg.near_sigmas), size=len(npnt))]
     npnt = npnt + rng.normal(size=npnt.shape) * sig[:, None]
-    n_in, n_cl, n_f = scene.query(npnt)
+    n_in, _, _ = scene.query(npnt)
+    n_cl, n_f = scene.closest_visible(npnt)  # nearest point of the union surface
     n_a = scene.albedo(n_f, scene.barycentric(n_f, n_cl))
     lo, hi = camera.box_bounds()
     upnt = lo + rng.random((cfg.n_uniform, 3)) * (hi - lo)
     u_in, _, _ = scene.query(upnt)
     out = {}
     if cfg.store_mesh:
-        vis = scene.visible_vertex_mask()
-        keep = vis[scene.faces].any(1)
+        keep = scene.visible_faces()
         used, inv = np.unique(scene.faces[keep], return_inverse=True)
         out["mesh_vertices"] = scene.vertices[used].astype(np.float32)
         out["mesh_faces"] = inv.reshape(-1, 3).astype(np.int32)

@@ -37,6 +37,7 @@ under them is hidden by construction (not queried)."""
 
 _wp = None
 _kernel = None
+_kernels: dict = {}
 
 
 def _warp():
@@ -60,7 +61,19 @@ def _warp():
                 inside[tid] = 0
                 face[tid] = -1
 
+        @wp.kernel
+        def closest_kernel(mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), max_dist: float,
+                           closest: wp.array(dtype=wp.vec3), face: wp.array(dtype=wp.int32)):
+            tid = wp.tid()
+            q = wp.mesh_query_point_no_sign(mesh, pts[tid], max_dist)
+            if q.result:
+                closest[tid] = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+                face[tid] = q.face
+            else:
+                face[tid] = -1
+
         _wp, _kernel = wp, query
+        _kernels["closest"] = closest_kernel
     return _wp, _kernel
 
 
@@ -174,6 +187,8 @@ class PlacedScene:
         self.face_normals /= np.maximum(2 * self.face_area, 1e-20)[:, None]
         self._caster: RayCaster | None = None
         self._wmesh = None
+        self._vis_faces: np.ndarray | None = None
+        self._vmesh = None
 
     # --- attribute interpolation -------------------------------------------------------
     def albedo(self, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
@@ -260,6 +275,31 @@ class PlacedScene:
                 break
         p, f, b = np.concatenate(pts)[:count], np.concatenate(fcs)[:count], np.concatenate(bys)[:count]
         return p, f, b
+
+    def visible_faces(self) -> np.ndarray:
+        """Return indices (K,) of the faces with a vertex outside every other component: the
+        union surface, untrimmed at the curves where components intersect."""
+        if self._vis_faces is None:
+            vis = self.visible_vertex_mask()
+            self._vis_faces = np.flatnonzero(vis[self.faces].any(1))
+        return self._vis_faces
+
+    def closest_visible(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return (closest point (N, 3), face (N,) index into ``faces``) on the union surface
+        (:meth:`visible_faces`), so a point inside a garment gets the garment, not the skin
+        beneath it."""
+        wp, _ = _warp()
+        faces = self.visible_faces()
+        if self._vmesh is None:
+            self._vmesh = wp.Mesh(points=wp.array(self.vertices.astype(np.float32), dtype=wp.vec3),
+                                  indices=wp.array(self.faces[faces].astype(np.int32).ravel(), dtype=wp.int32))
+        n = len(points)
+        pts = wp.array(np.asarray(points, dtype=np.float32), dtype=wp.vec3)
+        closest = wp.zeros(n, dtype=wp.vec3)
+        face = wp.zeros(n, dtype=wp.int32)
+        wp.launch(_kernels["closest"], dim=n, inputs=[self._vmesh.id, pts, 1.0e3, closest, face])
+        f = face.numpy().astype(np.int64)
+        return closest.numpy().astype(np.float64), faces[np.maximum(f, 0)]
 
     def visible_vertex_mask(self) -> np.ndarray:
         """Return (V,) bool: vertices not inside another component (nudged VISIBILITY_NUDGE outward);

@@ -20,6 +20,8 @@ def _comp(name, mesh, mat):
 def _body_with_garment():
     """A 'body' box and a 'garment' shell: a closed box over the body's upper half, 1 cm out."""
     body = trimesh.creation.box([0.4, 1.6, 0.3])
+    for _ in range(4):  # fine faces, like a body mesh: visibility is decided per vertex
+        body = body.subdivide()
     body.apply_translation([0, 0, 2.8])
     garment = trimesh.creation.box([0.42, 0.82, 0.32])
     garment.apply_translation([0, -0.4, 2.8])  # y down: the upper half
@@ -79,3 +81,15 @@ def test_loft_is_closed_and_outward():
     m = trimesh.Trimesh(v, f, process=True)
     assert m.is_watertight and m.volume > 0
     assert abs(m.volume - np.pi * 0.2 ** 2 * 0.5) < 0.01
+
+
+def test_near_albedo_inside_a_garment_comes_from_the_garment():
+    scene = PlacedScene(_body_with_garment(), IDENTITY)
+    # inside the garment shell and the body, nearer the body's (hidden) front face than the
+    # garment's: 2.8 - 0.15 = 2.65 is the body face, 2.64 the garment's
+    p = np.array([[0.0, -0.4, 2.655], [0.0, 0.4, 2.66]])
+    closest, face = scene.closest_visible(p)
+    alb = scene.albedo(face, scene.barycentric(face, closest))
+    assert np.allclose(alb[0], [0, 0, 1])  # garment, although the skin is nearer
+    assert np.allclose(alb[1], [1, 0, 0])  # lower half: bare body
+    assert abs(closest[0, 2] - 2.64) < 1e-4
