@@ -5,13 +5,40 @@ Several GPUs / nodes: ``torchrun --nproc_per_node N -m phorhum_cli train --data 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
 
 def register(app: typer.Typer) -> None:
     app.command("train")(train)
+
+
+def _parse_sets(items: List[str]) -> dict:
+    """--set key=value pairs -> TrainConfig changes, typed by the field's default."""
+    import dataclasses
+
+    from ..errors import ConfigError
+    from ..train.config import TrainConfig
+
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    out = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or key not in fields:
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of {', '.join(sorted(fields))}")
+        default = getattr(TrainConfig(), key)
+        try:
+            if isinstance(default, bool):
+                if raw.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(raw)
+                val = raw.lower() in ("true", "1")
+            else:
+                val = type(default)(raw)
+        except ValueError:
+            raise ConfigError(f"--set {item!r}: {raw!r} is not a valid {type(default).__name__}") from None
+        out[key] = val
+    return out
 
 
 def train(
@@ -29,6 +56,7 @@ def train(
     workers: int = typer.Option(2, "--workers", min=0, help="Data loading processes."),
     init: Optional[Path] = typer.Option(None, "--init", exists=True, dir_okay=False, help="Start from these weights (.safetensors) instead of a fresh network."),
     lr: Optional[float] = typer.Option(None, "--lr", help="Initial learning rate (default: the preset's)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help="Override any TrainConfig field, e.g. --set g1_ramp_steps=3000 --set lr_decay_steps=5000 (repeatable)."),
     threads: int = typer.Option(0, "--threads", min=0, help="CPU threads of torch per process (0 = torch's default; on a busy machine 1 is often fastest)."),
 ) -> None:
     """Train on DIR, writing RUN/last.safetensors (use with --checkpoint), RUN/log.csv and RUN/val/."""
@@ -54,6 +82,7 @@ def train(
                         handlers=[RichHandler(console=console, show_path=False)], force=True)
     changes = {k: v for k, v in dict(steps=steps, batch_size=batch_size, checkpoint_every=checkpoint_every,
                                      keep_every=keep_every, val_every=val_every, lr=lr).items() if v is not None}
+    changes.update(_parse_sets(set_ or []))
     check_run_folder(out, resume)
     saved = saved_configs(out) if resume else None
     if saved is not None:  # a resumed run keeps its configs; only options given here change
