@@ -164,13 +164,17 @@ def sample_phenotype(rng: np.random.Generator) -> dict:
             "proportions": float(rng.uniform(0.2, 0.8))}
 
 
-def sample_outfit(rng: np.random.Generator) -> dict:
-    """Draw an outfit description (garment kinds, lengths, looseness, hair)."""
+def sample_outfit(rng: np.random.Generator, gender: float = 0.5) -> dict:
+    """Draw an outfit description (garment kinds, lengths, looseness, hair); ``gender`` (Anny's,
+    0 female .. 1 male) biases skirts, dresses and long hair to the frequencies seen in photos."""
     u = rng.uniform
-    bottom = str(rng.choice(["trousers", "shorts", "skirt", "dress"], p=[0.5, 0.17, 0.15, 0.18]))
+    male = gender > 0.6
+    pb = [0.62, 0.3, 0.04, 0.04] if male else [0.42, 0.13, 0.2, 0.25]
+    bottom = str(rng.choice(["trousers", "shorts", "skirt", "dress"], p=pb))
     sleeve = str(rng.choice(["none", "short", "elbow", "long"], p=[0.15, 0.35, 0.1, 0.4]))
     sleeve_s = {"none": -1.0, "short": u(0.2, 0.55), "elbow": u(0.85, 1.15), "long": u(1.75, 1.95)}[sleeve]
-    hair = str(rng.choice(["bald", "buzz", "short", "medium", "long"], p=[0.05, 0.1, 0.35, 0.25, 0.25]))
+    ph = [0.1, 0.2, 0.5, 0.15, 0.05] if male else [0.01, 0.03, 0.26, 0.3, 0.4]
+    hair = str(rng.choice(["bald", "buzz", "short", "medium", "long"], p=ph))
     return {
         "top": {"sleeve": sleeve, "sleeve_s": float(sleeve_s), "hem_z": float(u(-0.16, 0.06)),
                 "thickness": float(u(0.003, 0.008)), "loose": float(u(0.0, 0.05) if rng.random() < 0.6 else u(0.05, 0.09)),
@@ -193,7 +197,7 @@ def generate_subject(rng: np.random.Generator, rig: Rig, subject_id: str) -> Sub
         height = float(v[:, 2].max() - v[:, 2].min())
         if 1.45 <= height <= 2.02:
             break
-    outfit = sample_outfit(rng)
+    outfit = sample_outfit(rng, phen["gender"])
     skin, tone = skin_material(rng)
     hmat = hair_material(rng)
     skin = dataclasses.replace(skin, params={

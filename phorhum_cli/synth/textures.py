@@ -178,7 +178,7 @@ def _random_colour(rng: np.random.Generator, dark: bool | None = None) -> tuple[
     import colorsys
 
     h = rng.random()
-    s = rng.choice([rng.uniform(0.0, 0.15), rng.uniform(0.15, 0.6), rng.uniform(0.6, 0.95)], p=[0.35, 0.4, 0.25])
+    s = rng.choice([rng.uniform(0.0, 0.15), rng.uniform(0.15, 0.6), rng.uniform(0.6, 0.95)], p=[0.4, 0.45, 0.15])
     v = rng.uniform(0.08, 0.35) if dark else rng.uniform(0.25, 0.95)
     if dark is None and rng.random() < 0.3:
         v = rng.uniform(0.05, 0.3)
