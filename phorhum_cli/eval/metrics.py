@@ -9,11 +9,11 @@ Units and conventions, as implemented (meshes are in metres, camera frame):
   person-sized surface (~2 m^2) against itself scores ~1e-5 m^2 (0.01 in the table) at N = 100k.
 * **Chamfer-L1** (PIFu's convention, cm): ``100 * (mean_a d(a, B) + mean_b d(b, A)) / 2``.
 * **P2S** (cm), each direction: mean exact point-to-triangle distance from ``n_p2s`` surface
-  samples of one mesh to the other mesh's surface (``trimesh.proximity``; slower, so fewer points).
+  samples of one mesh to the other mesh's surface (warp BVH closest-point queries).
 * **NC**: mean ``|cos|`` between the face normal at each sample and the face normal at its nearest
   sample on the other mesh, averaged over both directions (1 = identical; orientation-free).
 * **IoU**: ``n_volume`` points uniform in the union of both bounding boxes; inside tests by the
-  same method on both meshes (ray-parity ``contains`` of trimesh, embree-accelerated).
+  same method on both meshes (generalised winding numbers, robust to overlapping shells).
 * **PSNR** (dB) and **SSIM** of float images in [0, 1] (``data_range = 1``); with a mask, PSNR uses
   the MSE over masked pixels and SSIM the mean of scikit-image's SSIM map over masked pixels.
 * **LPIPS**: ``None`` unless the ``lpips`` package and its AlexNet backbone weights are already on
@@ -99,17 +99,21 @@ def normal_consistency(points_a: np.ndarray, normals_a: np.ndarray,
 
 def point_to_surface(points: np.ndarray, mesh: trimesh.Trimesh) -> np.ndarray:
     """Exact distance of each point to the surface of ``mesh``: (N, 3) -> (N,) float."""
-    _, dist, _ = trimesh.proximity.closest_point(mesh, points)
-    return np.asarray(dist, dtype=np.float64)
+    from ..geometry.meshquery import MeshQuery
+
+    return MeshQuery(mesh.vertices, mesh.faces, winding=False).closest(points)[0]
 
 
 def inside(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
-    """Inside test (N, 3) -> (N,) bool by ray parity (trimesh ``contains``, embree when installed).
+    """Inside test (N, 3) -> (N,) bool by generalised winding number (warp).
 
-    The same test is used on both meshes of a comparison, so a leak in a non-watertight mesh
-    costs both sides alike.
+    Robust where closed components overlap (garment shells over a body: ray parity counts
+    such points as outside) and for meshes with small holes. The same test is used on both
+    meshes of a comparison.
     """
-    return np.asarray(mesh.contains(points), dtype=bool)
+    from ..geometry.meshquery import MeshQuery
+
+    return MeshQuery(mesh.vertices, mesh.faces).inside(points)
 
 
 def volume_iou(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh, n: int = DEFAULT_VOLUME_POINTS,
