@@ -26,7 +26,8 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/phorhum reconstruct examples/pifu_ryota.png --out out/ --texture
+	$(BIN)/phorhum reconstruct examples/pifu_ryota.png --out out/ --texture --overwrite
+	@echo "results in out/pifu_ryota/ (meshes, textured mesh, light.json, preview_*.png)"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q tests

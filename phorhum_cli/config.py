@@ -13,9 +13,13 @@ from dataclasses import dataclass, field
 from .errors import ConfigError
 
 
-def _check(cond: bool, msg: str) -> None:
+def check(cond: bool, msg: str) -> None:
+    """Raise ConfigError(msg) unless ``cond``: the validation step of every config's __post_init__."""
     if not cond:
         raise ConfigError(msg)
+
+
+_check = check
 
 
 @dataclass(frozen=True)

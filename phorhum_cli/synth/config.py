@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from phorhum_cli.config import check as _check
 from phorhum_cli.errors import ConfigError
 
 TEST_HDRIS: tuple[str, ...] = ("blender_world_courtyard.exr", "polyhaven_studio_small_03_1k.exr",
@@ -15,11 +16,6 @@ SPLIT_CODES = {"train": 1, "test": 2}
 and carry disjoint ids (``train-S-i`` vs ``test-S-i``)."""
 
 FORMAT = "phorhum-synth/1"
-
-
-def _check(cond: bool, msg: str) -> None:
-    if not cond:
-        raise ConfigError(msg)
 
 
 @dataclass(frozen=True)

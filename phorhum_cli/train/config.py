@@ -5,12 +5,8 @@ import dataclasses
 import json
 from dataclasses import dataclass
 
+from ..config import check as _check
 from ..errors import ConfigError
-
-
-def _check(cond: bool, msg: str) -> None:
-    if not cond:
-        raise ConfigError(msg)
 
 
 @dataclass(frozen=True)
