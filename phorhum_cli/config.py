@@ -51,11 +51,20 @@ class ModelConfig:
     """Hidden layers of the shading network s (the paper: 3)."""
     illum_dim: int = 16
     """Size of the illumination code l (the paper: 16)."""
-    init_sharpness: float = 20.0
-    """Initial value of the learnable sharpness k of sigma(k d)."""
-    geometric_init_radius: float = 0.5
-    """The SDF starts as a sphere of this radius (metres) around the volume centre, which keeps
-    the first sphere traces and eikonal terms well defined."""
+    init_sharpness: float = 100.0
+    """Initial value of the learnable sharpness k of sigma(k d), d in metres. 100 makes a point
+    2 cm off the surface count as clearly inside/outside (sigma(2) = 0.88); with k = 20 the sign
+    loss barely penalised a field that was ~0 over a metre-thick shell, and |d| on surface
+    samples drove training into exactly that degenerate solution."""
+    prior_axes: tuple[float, float, float] = (0.25, 0.8, 0.18)
+    """Semi-axes (m) of an upright ellipsoid around the volume centre that the SDF starts as
+    and that the MLP learns a residual to (geometric initialisation): roughly the mean person,
+    so the first sphere traces, sign and eikonal terms are meaningful from step 0."""
+    input_matte: bool = True
+    """The network sees the person on a white background: training replaces the render's
+    background using its mask, and ``reconstruct`` mattes the photo with the detector's
+    segmentation (the paper's supplementary notes that matted images work well). Makes the
+    figure/ground part of the problem trivial, which a CPU-sized training budget needs."""
 
     def __post_init__(self) -> None:
         _check(self.image_size >= 16 and self.image_size % (2 ** (len(self.enc_channels) - 1)) == 0,
@@ -68,10 +77,12 @@ class ModelConfig:
     # presets -------------------------------------------------------------------------------
     @classmethod
     def tiny(cls) -> "ModelConfig":
-        """For tests: runs in milliseconds."""
+        """For tests: runs in milliseconds. Its prior is a 0.5 m sphere: the analytic shape the
+        tests' toy datasets are made of."""
         return cls(name="tiny", image_size=32, enc_channels=(8, 16, 16), dec_channels=(16,),
                    feature_dim=8, mlp_width=32, mlp_depth=3, pe_freqs=2, shading_width=16,
-                   shading_depth=2, illum_dim=16)
+                   shading_depth=2, illum_dim=16, prior_axes=(0.5, 0.5, 0.5),
+                   init_sharpness=20.0, input_matte=False)
 
     @classmethod
     def small(cls) -> "ModelConfig":
@@ -86,7 +97,8 @@ class ModelConfig:
                    enc_channels=(64, 128, 256, 512, 512, 512, 512),
                    dec_channels=(512, 512, 512, 256, 256, 256),
                    convs_per_layer=2, feature_dim=256, mlp_width=512, mlp_depth=8,
-                   pe_freqs=6, shading_width=256, shading_depth=3, illum_dim=16)
+                   pe_freqs=6, shading_width=256, shading_depth=3, illum_dim=16,
+                   input_matte=False)
 
     @classmethod
     def preset(cls, name: str) -> "ModelConfig":

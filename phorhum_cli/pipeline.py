@@ -132,15 +132,17 @@ def render_previews(rec: Reconstruction, size: int = 512) -> dict[str, np.ndarra
     return out
 
 
-def find_person_crop(image: np.ndarray, name: str):
-    """Detection seam: the person's square crop, framed like the training renders.
+def find_person_crop(image: np.ndarray, name: str, matte: bool = False):
+    """Detection seam: the person's square crop, framed like the training renders, with the
+    background whitened by the detector's segmentation when ``matte`` (the model's
+    ``input_matte`` convention).
 
-    Returns (crop (S, S, 3) uint8, crop info dict or None).
+    Returns (crop (S, S, 3) uint8, crop info dict).
     """
     from .detect import crop_person  # raises NoPersonError naming the file
 
-    res = crop_person(image, name=name)
-    return res.crop, {"box": [float(v) for v in res.box], "transform": res.transform}
+    res = crop_person(image, name=name, matte=matte)
+    return res.crop, {"box": [float(v) for v in res.box], "transform": res.transform, "matte": matte}
 
 
 def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint: str | Path | None = None,
@@ -173,7 +175,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         model = load_model(checkpoint, dev)
     crop_info = None
     if detect:
-        crop, crop_info = find_person_crop(image, name=str(image_path))
+        crop, crop_info = find_person_crop(image, name=str(image_path), matte=model.cfg.input_matte)
     else:
         crop = image
     rec = reconstruct_image(model, crop, mesh_cfg, dev, progress)

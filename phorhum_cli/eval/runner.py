@@ -177,7 +177,12 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
 
     R = ex.image.shape[0]
     run = reconstruct or reconstruct_image
-    rec = run(model, ex.image, MeshConfig(resolution=settings.resolution), device)
+    # The model's input convention: a matted model sees the person on white, as reconstruct
+    # gives it from the detector's segmentation; here the ground-truth mask does that.
+    net_in = ex.image
+    if getattr(getattr(model, "cfg", None), "input_matte", False):
+        net_in = np.where(ex.mask.astype(bool)[..., None], ex.image, np.uint8(255))
+    rec = run(model, net_in, MeshConfig(resolution=settings.resolution), device)
     gt_mesh = _mesh(ex.vertices, ex.faces)
     gt_normals = np.asarray(gt_mesh.vertex_normals, np.float32)
     gt_alb = ex.mesh_albedo.astype(np.float32) / 255.0
@@ -214,7 +219,7 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
         row.update({k: math.nan for k in ("ch", "iou", "nc", "chamfer_l1_cm", "p2s_rec_to_gt_cm",
                                           "p2s_gt_to_rec_cm", "icp_scale")})
         row["iou"] = 0.0
-    pictures = {"input": ex.image.astype(np.float32) / 255.0}
+    pictures = {"input": net_in.astype(np.float32) / 255.0}
     for k in IMAGE_KEYS:
         pictures[f"gt_front_{k}"] = gt_front[k]
         pictures[f"rec_front_{k}"] = rec_front[k]

@@ -25,7 +25,7 @@ class ImplicitField(nn.Module):
 
     ``mlp_depth`` Swish layers of ``mlp_width`` with the input concatenated again at the
     middle layer (the paper's skip connection). The last layer is initialised so that the
-    SDF starts as a sphere (geometric initialisation, Atzmon & Lipman 2020), which keeps early
+    SDF starts as an upright ellipsoid (geometric initialisation, after Atzmon & Lipman 2020), which keeps early
     sphere tracing and the eikonal term meaningful.
     """
 
@@ -47,7 +47,7 @@ class ImplicitField(nn.Module):
         # Geometric init: sdf(x) ~ |x_norm| * s - r at start, via a small last layer and a bias.
         nn.init.normal_(self.out.weight, 0.0, 1e-3)
         nn.init.zeros_(self.out.bias)
-        self.radius = cfg.geometric_init_radius
+        self.register_buffer("axes", torch.tensor(cfg.prior_axes, dtype=torch.float32), persistent=False)
 
     def forward(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
                 center: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -59,8 +59,11 @@ class ImplicitField(nn.Module):
                 h = torch.cat([h, h0], dim=-1) / math.sqrt(2.0)
             h = F.silu(layer(h))
         o = self.out(h)  # (N, 4)
-        # The sphere prior is an additive, analytic term: the network learns the residual.
-        prior = (x_metric - center).norm(dim=-1) - self.radius
+        # The ellipsoid prior is an additive, analytic term: the network learns the residual.
+        # (|q| - 1) * min(axes) with q = (x - c) / axes: a smooth approximation of the
+        # ellipsoid's SDF, exact on its surface and within a factor max/min of it elsewhere.
+        q = (x_metric - center) / self.axes
+        prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
         sdf = o[:, 0] + prior
         albedo = torch.sigmoid(o[:, 1:])
         return sdf, albedo

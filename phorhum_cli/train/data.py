@@ -74,8 +74,9 @@ class SynthTrainDataset(Dataset):
       patch_valid (Q,); shade_normal/albedo/rgb (Ns_px, 3), shade_valid (); skipped () int.
     """
 
-    def __init__(self, folder: Path, cfg: TrainConfig, image_size: int) -> None:
+    def __init__(self, folder: Path, cfg: TrainConfig, image_size: int, matte: bool = False) -> None:
         self.folder = Path(folder)
+        self.matte = matte
         self.meta, self.paths = list_examples(self.folder)
         self.cfg = cfg
         self.image_size = image_size
@@ -119,6 +120,8 @@ class SynthTrainDataset(Dataset):
         if img.ndim != 3 or img.shape[2] != 3 or img.shape[1] != R:
             raise ValueError(f"image has shape {img.shape}, expected (R, R, 3)")
         out: dict[str, torch.Tensor] = {}
+        if self.matte:  # the network's input convention (ModelConfig.input_matte): white background
+            img = matte_image(img, z["mask"])
         out["image"] = f32(_resize_area(img, self.image_size)).permute(2, 0, 1) / 255.0
 
         s = _pick(rng, len(z["surface_points"]), cfg.n_surface)
@@ -228,14 +231,19 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     return out
 
 
-def load_val_example(folder: Path, image_size: int) -> dict[str, np.ndarray] | None:
+def matte_image(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 with the background (mask == 0) made white."""
+    return np.where(mask.astype(bool)[..., None], image, np.uint8(255))
+
+
+def load_val_example(folder: Path, image_size: int, matte: bool = False) -> dict[str, np.ndarray] | None:
     """The first readable example (for validation renders), or None."""
     _, paths = list_examples(folder)
     for p in paths[:8]:
         try:
             with np.load(p, allow_pickle=False) as z:
                 ex = {k: z[k] for k in ("image", "albedo_front", "albedo_back", "normal_front", "mask")}
-            ex["image_in"] = _resize_area(ex["image"], image_size)
+            ex["image_in"] = _resize_area(matte_image(ex["image"], ex["mask"]) if matte else ex["image"], image_size)
             return ex
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             continue

@@ -166,7 +166,7 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
         objective = DDP(objective, device_ids=[device.index] if device.type == "cuda" else None,
                         find_unused_parameters=not (cfg.use_rendering and cfg.use_shading))
 
-    dataset = SynthTrainDataset(data, cfg, model_cfg.image_size)
+    dataset = SynthTrainDataset(data, cfg, model_cfg.image_size, matte=model_cfg.input_matte)
     sampler = StepBatchSampler(len(dataset), cfg.batch_size, start, cfg.steps, cfg.seed,
                                dist_info.rank, dist_info.world)
     loader = torch.utils.data.DataLoader(dataset, batch_sampler=sampler, collate_fn=collate,
@@ -177,7 +177,7 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
                                          generator=torch.Generator().manual_seed(cfg.seed + start))
 
     logger = _RunLog(out, start, dist_info.main)
-    val_ex = load_val_example(data, model_cfg.image_size) if dist_info.main and cfg.val_every else None
+    val_ex = load_val_example(data, model_cfg.image_size, matte=model_cfg.input_matte) if dist_info.main and cfg.val_every else None
     last: dict[str, float] = {"step": float(start)}
     n_ckpt = start // cfg.checkpoint_every
     t_last = time.perf_counter()

@@ -116,3 +116,15 @@ def test_schedules_and_config_validation():
         TrainConfig(batch_size=0)
     with pytest.raises(ConfigError, match="amp"):
         TrainConfig(amp="fp8")
+
+
+def test_matte_image_whitens_background_only():
+    import numpy as np
+
+    from phorhum_cli.train.data import matte_image
+
+    img = np.full((4, 4, 3), 7, np.uint8)
+    mask = np.zeros((4, 4), np.uint8)
+    mask[1:3, 1:3] = 1
+    out = matte_image(img, mask)
+    assert (out[mask > 0] == 7).all() and (out[mask == 0] == 255).all()
