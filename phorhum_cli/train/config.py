@@ -28,6 +28,9 @@ class TrainConfig:
     seed: int = 0
     """Seed of the initial weights, the data order, and every per-example random draw."""
 
+    normalise_depth: bool = True
+    """Scale each example's 3D samples about the camera centre so its subject stands at
+    camera.SUBJECT_DISTANCE (images unchanged; see train.data.depth_scale)."""
     # --- supervision samples per example (paper: 512 each) -------------------------------
     n_surface: int = 512
     """Surface samples O per example (L_g, L_a1)."""

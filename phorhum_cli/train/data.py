@@ -90,7 +90,9 @@ class SynthTrainDataset(Dataset):
             missing = [k for k in REQUIRED if k not in z.files]
             if missing:
                 raise KeyError(f"missing arrays {missing}")
-            return {k: z[k] for k in REQUIRED}
+            out = {k: z[k] for k in REQUIRED}
+            out["depth_scale"] = np.float64(depth_scale(z["meta"] if "meta" in z.files else None))
+            return out
 
     def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
         step, idx = key
@@ -124,16 +126,17 @@ class SynthTrainDataset(Dataset):
             img = matte_image(img, z["mask"])
         out["image"] = f32(_resize_area(img, self.image_size)).permute(2, 0, 1) / 255.0
 
+        ds = float(z.get("depth_scale", 1.0)) if cfg.normalise_depth else 1.0
         s = _pick(rng, len(z["surface_points"]), cfg.n_surface)
-        out["surface_points"] = f32(z["surface_points"][s])
+        out["surface_points"] = f32(z["surface_points"][s] * ds)
         out["surface_normals"] = f32(z["surface_normals"][s])
         out["surface_albedo"] = f32(z["surface_albedo"][s])
         n = _pick(rng, len(z["near_points"]), cfg.n_near)
-        out["near_points"] = f32(z["near_points"][n])
+        out["near_points"] = f32(z["near_points"][n] * ds)
         out["near_inside"] = f32(z["near_inside"][n])
         out["near_albedo"] = f32(z["near_albedo"][n])
         u = _pick(rng, len(z["uniform_points"]), cfg.n_uniform)
-        out["uniform_points"] = f32(z["uniform_points"][u])
+        out["uniform_points"] = f32(z["uniform_points"][u] * ds)
         out["uniform_inside"] = f32(z["uniform_inside"][u])
 
         mask = z["mask"].astype(bool)
@@ -229,6 +232,28 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     out = {k: torch.stack([it[k] for it in items]) for k in items[0] if k != "skipped"}
     out["skipped"] = torch.stack([it["skipped"] for it in items]).sum()
     return out
+
+
+def depth_scale(meta) -> float:
+    """Factor that moves an example's subject to the nominal distance camera.SUBJECT_DISTANCE.
+
+    Scaling all 3D points about the camera centre leaves every pixel unchanged (perspective
+    projection is scale-invariant), so the image, masks and albedo images stay valid while the
+    subject's depth, otherwise ambiguous from one photo (a tall person far away looks like a
+    short one nearby), becomes a function of the image. Inside/outside labels and normals are
+    invariant; distances scale. Reconstructions are therefore "as if at 2.8 m" and the
+    evaluation removes scale with ICP, as the paper does. 1.0 when the meta has no placement.
+    """
+    if meta is None:
+        return 1.0
+    try:
+        import json
+
+        pl = json.loads(str(meta)).get("placement") or {}
+        z = float(pl["translation"][2])
+    except (ValueError, KeyError, TypeError, IndexError):
+        return 1.0
+    return camera.SUBJECT_DISTANCE / z if z > 0.5 else 1.0
 
 
 def matte_image(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
