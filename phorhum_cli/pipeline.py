@@ -88,6 +88,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
             return model.query_sdf(enc, p)[0].float().cpu().numpy()
 
     mesh = extract_mesh(sdf, mesh_cfg, progress=progress)
+    mesh.vertices, mesh.faces = drop_floaters(mesh.vertices, mesh.faces)
     t2 = time.perf_counter()
     V = len(mesh.vertices)
     if V:
@@ -109,6 +110,30 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         stats={"queries": mesh.stats.queries, "dense_queries": mesh.stats.dense_queries,
                "query_fraction": mesh.stats.fraction, "vertices": V, "faces": int(len(mesh.faces))},
     )
+
+
+def drop_floaters(vertices: np.ndarray, faces: np.ndarray, keep_fraction: float = 0.05
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Remove connected components smaller than ``keep_fraction`` of the largest one.
+
+    A learned SDF leaves small detached blobs in empty space; a person is one large component
+    (a held object or a separated hand stays when it is sizeable). Returns compacted
+    (vertices (V', 3), faces (F', 3)).
+    """
+    import trimesh
+
+    if len(faces) == 0:
+        return vertices, faces
+    labels = trimesh.graph.connected_component_labels(trimesh.graph.face_adjacency(faces), node_count=len(faces))
+    counts = np.bincount(labels)
+    keep = counts[labels] >= keep_fraction * counts.max()
+    if keep.all():
+        return vertices, faces
+    f = faces[keep]
+    used = np.unique(f)
+    remap = np.full(len(vertices), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    return vertices[used], remap[f]
 
 
 def render_previews(rec: Reconstruction, size: int = 512) -> dict[str, np.ndarray]:

@@ -20,7 +20,8 @@ def evaluate(
     render_size: int = typer.Option(256, "--render-size", help="Pixel size of the scan renders."),
     checkpoint: Optional[List[Path]] = typer.Option(None, "--checkpoint", "-c", help="Model .safetensors file; repeat for an ablation table (default: the shipped weights)."),
     resolution: int = typer.Option(256, "--resolution", "-r", help="Marching-cubes resolution of the reconstructions (power of two)."),
-    limit: Optional[int] = typer.Option(None, "--limit", "-n", help="Evaluate only the first N examples."),
+    limit: Optional[int] = typer.Option(None, "--limit", "-n", help="Evaluate only the first N examples (after --stride)."),
+    stride: int = typer.Option(1, "--stride", min=1, help="Take every K-th example (e.g. 5 on the 20 x 5 test split: one light per subject)."),
     points: int = typer.Option(100_000, "--points", help="Surface samples per mesh for Chamfer and NC."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default: eval/<dataset or scan name>)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
@@ -61,6 +62,7 @@ def evaluate(
             raise ConfigError("--scan-yaws is empty; give at least one yaw, e.g. 0")
         examples = scan_examples(scan, unit=scan_unit, up=scan_up, yaws=yaws, size=render_size)
         name, source = scan.stem, str(scan)
+    examples = examples[::stride]
     if limit is not None:
         examples = examples[:limit]
     ckpts = [str(c) for c in checkpoint] if checkpoint else [None]

@@ -86,15 +86,23 @@ def icp_similarity(src: np.ndarray, dst: np.ndarray, iterations: int = 50, trim:
             scale = float(rd / rs) if rs > 0 else 1.0
         total = Similarity(np.eye(3), dst.mean(0) - scale * src.mean(0), scale)
     cur = total.apply(src)
-    keep = max(3, int(round(trim * len(src))))
+    # Correspondences in both directions (src -> nearest dst and dst -> nearest src): with
+    # one-directional matches a scaled fit is biased towards shrinking src onto the densest
+    # part of dst (seen here: scale 0.55 on reconstructions that matched at 1.0).
+    keep_s = max(3, int(round(trim * len(src))))
+    keep_d = max(3, int(round(trim * len(dst))))
     prev = np.inf
     for it in range(iterations):
         d, idx = tree.query(cur, k=1, workers=-1)
-        order = np.argsort(d)[:keep]
-        step = umeyama(cur[order], dst[idx[order]], with_scale=with_scale)
+        d2, idx2 = cKDTree(cur).query(dst, k=1, workers=-1)
+        o1 = np.argsort(d)[:keep_s]
+        o2 = np.argsort(d2)[:keep_d]
+        a = np.concatenate([cur[o1], cur[idx2[o2]]])
+        b = np.concatenate([dst[idx[o1]], dst[o2]])
+        step = umeyama(a, b, with_scale=with_scale)
         total = step.compose(total)
         cur = total.apply(src)
-        err = float(np.mean(d[order] ** 2))
+        err = float(0.5 * (np.mean(d[o1] ** 2) + np.mean(d2[o2] ** 2)))
         if np.isfinite(prev) and abs(prev - err) <= tol * max(prev, 1e-12):
             break
         prev = err

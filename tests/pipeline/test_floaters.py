@@ -1,0 +1,18 @@
+import numpy as np
+import trimesh
+
+from phorhum_cli.pipeline import drop_floaters
+
+
+def test_small_detached_blobs_are_removed_large_parts_kept():
+    big = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    tiny = trimesh.creation.icosphere(subdivisions=1, radius=0.02)
+    tiny.apply_translation([1.0, 0, 0])
+    half = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
+    half.apply_translation([-1.5, 0, 0])
+    m = trimesh.util.concatenate([big, tiny, half])
+    v, f = drop_floaters(np.asarray(m.vertices), np.asarray(m.faces))
+    assert len(f) == len(big.faces) + len(half.faces)
+    assert len(v) == len(big.vertices) + len(half.vertices)
+    out = trimesh.Trimesh(v, f)
+    assert abs(out.volume - (big.volume + half.volume)) < 1e-9
