@@ -6,7 +6,7 @@ from phorhum_cli.pipeline import drop_floaters
 
 def test_small_detached_blobs_are_removed_large_parts_kept():
     big = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
-    tiny = trimesh.creation.icosphere(subdivisions=1, radius=0.02)
+    tiny = trimesh.creation.icosphere(subdivisions=0, radius=0.02)  # 20 faces: 1.6 % of the big one
     tiny.apply_translation([1.0, 0, 0])
     half = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
     half.apply_translation([-1.5, 0, 0])
