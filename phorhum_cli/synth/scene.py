@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from phorhum_cli import camera
+from phorhum_cli.geometry.meshquery import MeshQuery
 from phorhum_cli.render.raycast import RayCaster
 
 from .framing import distance_for_height, framing_of_points
@@ -34,47 +35,6 @@ VISIBILITY_NUDGE = 1.5e-3
 """Outward offset (m) of a vertex before its inside-another-component test: the fast winding
 number needs a point off the own surface; garments are >= 3 mm thick and the skin
 under them is hidden by construction (not queried)."""
-
-_wp = None
-_kernel = None
-_kernels: dict = {}
-
-
-def _warp():
-    global _wp, _kernel
-    if _wp is None:
-        import warp as wp
-
-        wp.config.quiet = True
-        wp.init()
-
-        @wp.kernel
-        def query(mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), max_dist: float,
-                  inside: wp.array(dtype=wp.int32), closest: wp.array(dtype=wp.vec3), face: wp.array(dtype=wp.int32)):
-            tid = wp.tid()
-            q = wp.mesh_query_point_sign_winding_number(mesh, pts[tid], max_dist, WINDING_ACCURACY, 0.5)
-            if q.result:
-                inside[tid] = wp.where(q.sign < 0.0, 1, 0)
-                closest[tid] = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
-                face[tid] = q.face
-            else:
-                inside[tid] = 0
-                face[tid] = -1
-
-        @wp.kernel
-        def closest_kernel(mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), max_dist: float,
-                           closest: wp.array(dtype=wp.vec3), face: wp.array(dtype=wp.int32)):
-            tid = wp.tid()
-            q = wp.mesh_query_point_no_sign(mesh, pts[tid], max_dist)
-            if q.result:
-                closest[tid] = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
-                face[tid] = q.face
-            else:
-                face[tid] = -1
-
-        _wp, _kernel = wp, query
-        _kernels["closest"] = closest_kernel
-    return _wp, _kernel
 
 
 def rotation_y(a: float) -> np.ndarray:
@@ -227,18 +187,10 @@ class PlacedScene:
 
     def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return (inside (N,) bool, closest point (N, 3), closest face (N,)) on the union."""
-        wp, kernel = _warp()
         if self._wmesh is None:
-            self._wmesh = wp.Mesh(points=wp.array(self.vertices.astype(np.float32), dtype=wp.vec3),
-                                  indices=wp.array(self.faces.astype(np.int32).ravel(), dtype=wp.int32),
-                                  support_winding_number=True)
-        n = len(points)
-        pts = wp.array(np.asarray(points, dtype=np.float32), dtype=wp.vec3)
-        inside = wp.zeros(n, dtype=wp.int32)
-        closest = wp.zeros(n, dtype=wp.vec3)
-        face = wp.zeros(n, dtype=wp.int32)
-        wp.launch(kernel, dim=n, inputs=[self._wmesh.id, pts, 1.0e3, inside, closest, face])
-        return inside.numpy().astype(bool), closest.numpy().astype(np.float64), face.numpy().astype(np.int64)
+            self._wmesh = MeshQuery(self.vertices, self.faces, winding=True,
+                                    accuracy=WINDING_ACCURACY, max_dist=1.0e3)
+        return self._wmesh.query(points)
 
     def barycentric(self, face: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Return barycentric weights (N, 3) of points on their faces."""
@@ -288,18 +240,11 @@ class PlacedScene:
         """Return (closest point (N, 3), face (N,) index into ``faces``) on the union surface
         (:meth:`visible_faces`), so a point inside a garment gets the garment, not the skin
         beneath it."""
-        wp, _ = _warp()
         faces = self.visible_faces()
         if self._vmesh is None:
-            self._vmesh = wp.Mesh(points=wp.array(self.vertices.astype(np.float32), dtype=wp.vec3),
-                                  indices=wp.array(self.faces[faces].astype(np.int32).ravel(), dtype=wp.int32))
-        n = len(points)
-        pts = wp.array(np.asarray(points, dtype=np.float32), dtype=wp.vec3)
-        closest = wp.zeros(n, dtype=wp.vec3)
-        face = wp.zeros(n, dtype=wp.int32)
-        wp.launch(_kernels["closest"], dim=n, inputs=[self._vmesh.id, pts, 1.0e3, closest, face])
-        f = face.numpy().astype(np.int64)
-        return closest.numpy().astype(np.float64), faces[np.maximum(f, 0)]
+            self._vmesh = MeshQuery(self.vertices, self.faces[faces], winding=False, max_dist=1.0e3)
+        closest, f = self._vmesh.closest_face(points)
+        return closest, faces[np.maximum(f, 0)]
 
     def visible_vertex_mask(self) -> np.ndarray:
         """Return (V,) bool: vertices not inside another component (nudged VISIBILITY_NUDGE outward);
