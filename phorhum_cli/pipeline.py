@@ -6,9 +6,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +16,7 @@ import torch
 
 from .config import MeshConfig
 from .errors import OutputError
+from .io.atomic import staged_dir
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[str, int, int], None]
@@ -209,8 +207,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         raise PhorhumError(f"{image_path}: the network found no surface in the volume; "
                            "check that the photo shows a person (or try without --no-detect)")
 
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=out_root))
-    try:
+    with staged_dir(target) as tmp:
         files = {}
         save_png(tmp / "input.png", rec.image)
         files["input"] = "input.png"
@@ -244,11 +241,5 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             record["files"].update({k: Path(v).name for k, v in baked.items()})
             record["timings"]["bake_s"] = time.perf_counter() - t
             (tmp / "result.json").write_text(json.dumps(record, indent=1))
-        if target.exists():
-            shutil.rmtree(target)
-        os.replace(tmp, target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     record["out_dir"] = str(target)
     return record

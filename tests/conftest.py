@@ -5,7 +5,6 @@ import os
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-import numpy as np
 import pytest
 import torch
 

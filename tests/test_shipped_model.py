@@ -1,5 +1,4 @@
 """The weights shipped in the package reconstruct a held-out generated person."""
-import numpy as np
 import pytest
 
 from phorhum_cli.io.checkpoints import DEFAULT_WEIGHTS

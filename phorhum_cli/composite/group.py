@@ -21,6 +21,7 @@ import numpy as np
 
 from .. import camera
 from ..errors import ConfigError, InputImageError, MeshError
+from ..io.jsonfile import read_json
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[str, int, int], None]
@@ -122,12 +123,7 @@ def parse_layout(path: Path, subjects: list[Subject], base: GroupLayout) -> Grou
     Subjects not named keep their automatic place.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"layout {path} does not exist; pass a JSON file")
-    try:
-        raw = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"layout {path} is not valid JSON ({exc.__class__.__name__}: {exc})") from None
+    raw = read_json(path, ConfigError, "layout", "pass a JSON file (see `phorhum composite --help`)")
     if not isinstance(raw, dict):
         raise ConfigError(f"layout {path} must be a JSON object with a 'subjects' entry")
     unknown_keys = set(raw) - {"subjects", "ground", "focal"}

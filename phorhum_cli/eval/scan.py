@@ -121,7 +121,7 @@ def scan_examples(path: str | Path, unit: str = "m", up: str = "y", yaws=DEFAULT
     """Render a scan into evaluation examples, one per (yaw, light), named ``<stem>-yawYYY-lightL``."""
     import trimesh
 
-    from ..render.mesh_render import normals_to_rgb, render_mesh
+    from ..render.mesh_render import render_mesh
     from ..render.sh import shading
 
     v, f, alb8 = load_scan(path, unit, up)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputImageError, LightError
+from ..io.jsonfile import read_json
 
 log = logging.getLogger(__name__)
 
@@ -77,13 +78,7 @@ def save_light(path: str | Path, code: np.ndarray, source: str | None = None,
 def load_light(path: str | Path, dim: int | None = None) -> np.ndarray:
     """Read a light file's code (L,) float32; LightError if it does not parse or has the wrong shape."""
     path = Path(path)
-    if not path.is_file():
-        raise LightError(f"light file {path} does not exist; write one with `phorhum light IMAGE -o {path.name}`")
-    try:
-        rec = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise LightError(f"light file {path} is not valid JSON ({exc.__class__.__name__}); "
-                         "write one with `phorhum light`") from None
+    rec = read_json(path, LightError, "light file", f"write one with `phorhum light IMAGE -o {path.name}`")
     code = rec.get("code") if isinstance(rec, dict) else rec
     try:
         arr = np.asarray(code, dtype=np.float64)

@@ -7,15 +7,13 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from ..errors import LightError, OutputError
+from ..io.atomic import staged_dir
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[str, int, int], None]
@@ -117,8 +115,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     v, f = surf["vertices"], surf["faces"].astype(np.int64)
     shading, shaded = relight_colours(model, surf["albedo"], surf["normals"], code, device)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
+    with staged_dir(out_dir) as tmp:
         names = {}
         off = record.get("upright_offset")
         tf = upright_transform(off if off is not None else [0.0, 0.0, 0.0])
@@ -159,10 +156,4 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
         (tmp / "relight.json").write_text(json.dumps({"format": "phorhum-relight/1", "result": str(result_dir),
                                                       "light_source": light_source, "files": names}, indent=1))
         names["record"] = "relight.json"
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        os.replace(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return {k: out_dir / n for k, n in names.items()}

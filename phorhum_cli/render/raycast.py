@@ -49,7 +49,6 @@ class RayCaster:
 
     def first_hits(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
         """Return the nearest hit of each ray: origins, dirs (N, 3) -> :class:`Hits`."""
-        n = len(dirs)
         if self._scene is None:
             return self._first_hits_trimesh(origins, dirs)
         r = self._scene.run((origins - self.shift).astype(np.float32), np.asarray(dirs, dtype=np.float32), output=1)

@@ -5,7 +5,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from phorhum_cli.config import check as _check
-from phorhum_cli.errors import ConfigError
 
 TEST_HDRIS: tuple[str, ...] = ("blender_world_courtyard.exr", "polyhaven_studio_small_03_1k.exr",
                                "polyhaven_venice_sunset_1k.hdr")

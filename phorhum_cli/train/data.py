@@ -10,7 +10,6 @@ counted in the batch's ``skipped`` field.
 """
 from __future__ import annotations
 
-import json
 import logging
 import zipfile
 from pathlib import Path
@@ -21,6 +20,7 @@ from torch.utils.data import Dataset, Sampler
 
 from .. import camera
 from ..errors import DatasetError
+from ..io.jsonfile import read_json
 from .config import TrainConfig
 
 log = logging.getLogger(__name__)
@@ -37,10 +37,9 @@ def list_examples(folder: Path) -> tuple[dict, list[Path]]:
     meta_path = folder / "dataset.json"
     if not meta_path.is_file():
         raise DatasetError(f"{folder} is not a phorhum dataset (no dataset.json); make one with `phorhum synth`")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{meta_path} is corrupt ({exc}); regenerate the dataset") from None
+    meta = read_json(meta_path, DatasetError, "dataset record", "regenerate the dataset with `phorhum synth`")
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{meta_path} is not a dataset record (a JSON object); regenerate the dataset")
     if meta.get("format") != FORMAT:
         raise DatasetError(f"{meta_path} has format {meta.get('format')!r}, expected {FORMAT!r}")
     paths = sorted(folder.glob("shard-*/ex-*.npz"))

@@ -5,7 +5,7 @@ import numpy as np
 import trimesh
 
 from phorhum_cli import camera
-from phorhum_cli.render.mesh_render import normals_to_rgb, render_mesh
+from phorhum_cli.render.mesh_render import render_mesh
 
 
 def make_dataset(root, n=2, size=32):
