@@ -6,10 +6,11 @@ from phorhum_cli.io.checkpoints import DEFAULT_WEIGHTS
 pytestmark = pytest.mark.slow
 
 # Chosen from `phorhum evaluate` of the shipped model on the held-out test split (README):
-# with these settings the shipped weights score IoU 0.51 / NC 0.71 on this subject; the
-# untrained `small` model (its ellipsoid prior alone) scores far lower, see the last test.
-IOU_MIN = 0.45
-NC_MIN = 0.65
+# with these settings the shipped weights (step 4,500 of small-e) score IoU 0.61 / NC 0.78 on
+# this subject, the previous shipped weights (step 1,800) 0.51 / 0.71, and the untrained `small`
+# model (its ellipsoid prior alone) 0.42 / 0.73, see the last test.
+IOU_MIN = 0.56
+NC_MIN = 0.75
 
 
 def test_shipped_weights_load_and_reconstruct_a_heldout_subject():
@@ -45,4 +46,4 @@ def test_untrained_small_model_fails_the_same_check():
     ex = load_example(Path(__file__).parent / "data" / "heldout_test_ex000000.npz")
     settings = EvalSettings(resolution=128, n_points=20_000, n_p2s=5_000, n_volume=50_000)
     row, _ = evaluate_example(model, ex, settings)
-    assert row["iou"] < IOU_MIN, row
+    assert row["iou"] < IOU_MIN and row["nc"] < NC_MIN, row
