@@ -6,7 +6,7 @@ from phorhum_cli.io.checkpoints import DEFAULT_WEIGHTS
 pytestmark = pytest.mark.slow
 
 # Chosen from `phorhum evaluate` of the shipped model on the held-out test split (README):
-# with these settings the shipped weights (step 4,500 of small-e) score IoU 0.61 / NC 0.78 on
+# with these settings the shipped weights (step 5,000 of small-e) score IoU 0.65 / NC 0.80 on
 # this subject, the previous shipped weights (step 1,800) 0.51 / 0.71, and the untrained `small`
 # model (its ellipsoid prior alone) 0.42 / 0.73, see the last test.
 IOU_MIN = 0.56
