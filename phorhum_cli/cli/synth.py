@@ -45,11 +45,12 @@ def register(app: typer.Typer) -> None:
         except ValueError:
             raise ConfigError(f"--shard must look like i/n, e.g. 0/4 (got {shard!r})") from None
         hd = hdri_dir if hdri_dir is not None else _default_hdri_dir()
-        if not hd.is_dir():
-            raise ConfigError(f"HDRI folder {hd} does not exist: pass --hdri-dir PATH")
         vps = views_per_subject if views_per_subject is not None else (5 if split == "test" else 1)
+        # Argument errors first (the config validates itself), then the environment.
         cfg = SynthConfig(out=out, count=count, seed=seed, split=split, resolution=resolution, workers=workers,
                           shard_index=si, shard_count=sn, views_per_subject=vps, hdri_dir=hd)
+        if not hd.is_dir():
+            raise ConfigError(f"HDRI folder {hd} does not exist: pass --hdri-dir PATH")
         if console.is_terminal:
             with progress_callback() as cb:
                 written = generate_dataset(cfg, cb)

@@ -32,8 +32,13 @@ def test_bad_arguments_exit_2(tmp_path, args, words):
 def test_unwritable_output_exits_2(tmp_path):
     f = tmp_path / "file"
     f.write_text("x")
-    r = _run("--out", str(f / "sub"), "--count", "1", "--resolution", "16",
-             "--hdri-dir", str(Path(__file__).resolve().parents[3] / "shared" / "hdri"))
+    import cv2
+    import numpy as np
+
+    hdri = tmp_path / "hdri"  # a tiny environment map: the test must not need ../shared
+    hdri.mkdir()
+    cv2.imwrite(str(hdri / "tiny.hdr"), np.ones((4, 8, 3), np.float32))
+    r = _run("--out", str(f / "sub"), "--count", "1", "--resolution", "16", "--hdri-dir", str(hdri))
     assert r.returncode == 2 and "cannot write" in r.stderr
 
 
