@@ -29,7 +29,18 @@ demo: $(STAMP)
 	$(BIN)/phorhum reconstruct examples/pifu_ryota.png --out out/ --texture --overwrite
 	@echo "results in out/pifu_ryota/ (meshes, textured mesh, light.json, preview_*.png)"
 
-test: $(STAMP)
+# System packages for the browser test of `phorhum view` (tests/view/test_browser.py):
+# Debian's chromium and chromium-driver (WebGL runs on SwiftShader, no GPU needed).
+SYSTEM_STAMP := $(VENV)/.system-packages
+$(SYSTEM_STAMP):
+	@mkdir -p $(VENV)
+	command -v chromium >/dev/null && command -v chromedriver >/dev/null || { \
+	  SUDO=$$(test "$$(id -u)" -eq 0 || echo sudo); \
+	  $$SUDO apt-get update && \
+	  $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends chromium chromium-driver; }
+	touch $@
+
+test: $(STAMP) $(SYSTEM_STAMP)
 	$(BIN)/python -m pytest -q tests
 
 bench: $(STAMP)

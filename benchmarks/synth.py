@@ -15,7 +15,8 @@ import numpy as np
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--count", type=int, default=6)
-    ap.add_argument("--hdri-dir", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "hdri")
+    ap.add_argument("--hdri-dir", type=Path, default=None,
+                    help="environment maps (default: the set shipped in the package)")
     args = ap.parse_args()
     from phorhum_cli.synth.config import SynthConfig
     from phorhum_cli.synth.example import Lights, Timer, make_example
@@ -27,7 +28,8 @@ def main() -> None:
     print(f"Anny rig load: {time.perf_counter() - t0:.2f} s")
     rows = []
     for res in (256, 512):
-        cfg = SynthConfig(resolution=res, hdri_dir=args.hdri_dir, seed=123)
+        extra = {} if args.hdri_dir is None else {"hdri_dir": args.hdri_dir}
+        cfg = SynthConfig(resolution=res, seed=123, **extra)
         lights = Lights(cfg)
         make_example(cfg, rig, lights, 0)  # warm-up: kernels, HDRI loads
         timer = Timer()

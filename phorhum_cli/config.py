@@ -22,6 +22,10 @@ def check(cond: bool, msg: str) -> None:
 _check = check
 
 
+FEATURE_INTERPS = ("bilinear", "bicubic")
+"""Modes of ``ModelConfig.feature_interp`` (``torch.nn.functional.grid_sample`` modes)."""
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Sizes of the PHORHUM network (paper §3.4)."""
@@ -60,6 +64,14 @@ class ModelConfig:
     """Semi-axes (m) of an upright ellipsoid around the volume centre that the SDF starts as
     and that the MLP learns a residual to (geometric initialisation): roughly the mean person,
     so the first sphere traces, sign and eikonal terms are meaningful from step 0."""
+    feature_interp: str = "bicubic"
+    """How the pixel-aligned features z_x = b(G(I), pi(x)) are read from G's feature map:
+    ``bilinear`` (the paper's b) or ``bicubic`` (Keys' cubic convolution, 4x4 texels). Bilinear
+    makes dz/dx, hence the SDF's gradient, jump at every feature-texel edge (64² texels for
+    ``small``: cells of ~3 cm on a person), which shows as a square grid in the normals and
+    bumps in the meshes; bicubic is C1, so normals are continuous. Same parameters either way:
+    a checkpoint can be read with the other mode (:func:`phorhum_cli.model.phorhum.with_feature_interp`).
+    Checkpoints saved before this field existed get their preset's value (see ``from_json``)."""
     input_matte: bool = True
     """The network sees the person on a white background: training replaces the render's
     background using its mask, and ``reconstruct`` mattes the photo with the detector's
@@ -73,6 +85,8 @@ class ModelConfig:
                "dec_channels may have at most len(enc_channels) - 1 layers")
         _check(self.mlp_depth >= 2, "mlp_depth must be >= 2")
         _check(self.illum_dim > 0 and self.feature_dim > 0, "illum_dim and feature_dim must be > 0")
+        _check(self.feature_interp in FEATURE_INTERPS,
+               f"feature_interp {self.feature_interp!r} is not one of {', '.join(FEATURE_INTERPS)}")
 
     # presets -------------------------------------------------------------------------------
     @classmethod
@@ -98,7 +112,7 @@ class ModelConfig:
                    dec_channels=(512, 512, 512, 256, 256, 256),
                    convs_per_layer=2, feature_dim=256, mlp_width=512, mlp_depth=8,
                    pe_freqs=6, shading_width=256, shading_depth=3, illum_dim=16,
-                   input_matte=False)
+                   feature_interp="bilinear", input_matte=False)
 
     @classmethod
     def preset(cls, name: str) -> "ModelConfig":
@@ -124,6 +138,13 @@ class ModelConfig:
         if unknown:
             raise ConfigError(f"model config has unknown fields {sorted(unknown)}")
         kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()}
+        if "feature_interp" not in kwargs:
+            # Written before the field existed (all such weights were trained with bilinear
+            # sampling): read it as its preset reads today, so the shipped `small` weights get
+            # the smooth normals and a `paper` model keeps the paper's bilinear b.
+            base = kwargs.get("name")
+            kwargs["feature_interp"] = (cls.preset(base).feature_interp
+                                        if base in ("tiny", "small", "paper") else "bilinear")
         try:
             return cls(**kwargs)
         except TypeError as exc:

@@ -218,9 +218,9 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         np.savez(tmp / "surface.npz", vertices=rec.vertices, faces=rec.faces.astype(np.int32),
                  albedo=rec.albedo, normals=rec.normals, shading=rec.shading, code=rec.code)
         files["surface"] = "surface.npz"
-        light = {"format": LIGHT_FORMAT, "code": [float(v) for v in rec.code], "sh9": None,
-                 "source": str(image_path)}
-        (tmp / "light.json").write_text(json.dumps(light, indent=1))
+        from .light import save_fitted_light  # code + SH9 fit of s(n, l), Y-up like the meshes
+        save_fitted_light(tmp / "light.json", model, rec.code, dev, source=str(image_path),
+                          checkpoint=None if checkpoint is None else str(checkpoint))
         files["light"] = "light.json"
         t = time.perf_counter()
         for name, img in render_previews(rec).items():

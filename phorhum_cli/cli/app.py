@@ -20,7 +20,7 @@ app = typer.Typer(
 )
 
 # name -> module in phorhum_cli.cli; each module defines ``register(app)``.
-COMMANDS = ["reconstruct", "detect", "bake", "light", "relight", "composite",
+COMMANDS = ["reconstruct", "detect", "fit", "bake", "light", "relight", "composite", "view",
             "synth", "train", "evaluate", "info"]
 
 

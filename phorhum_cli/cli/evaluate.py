@@ -24,16 +24,19 @@ def evaluate(
     stride: int = typer.Option(1, "--stride", min=1, help="Take every K-th example (e.g. 5 on the 20 x 5 test split: one light per subject)."),
     points: int = typer.Option(100_000, "--points", help="Surface samples per mesh for Chamfer and NC."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default: eval/<dataset or scan name>)."),
+    feature_interp: Optional[str] = typer.Option(None, "--feature-interp", help="Read the checkpoints' pixel-aligned features with bilinear or bicubic interpolation instead of the mode their config stores (same weights)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing results.json / results.md."),
 ) -> None:
     """Reconstruct every test example and report Chamfer, IoU, NC and SSIM/LPIPS/PSNR of
-    rendered normals, shaded colour and albedo (results.md, results.json, pictures/)."""
+    rendered normals, shaded colour and albedo, and the roughness of the rendered normals
+    (results.md, results.json, pictures/)."""
     from rich.table import Table
 
     from ..errors import ConfigError
     from ..eval import runner
-    from ..eval.report import TABLE2_COLUMNS
+    from ..config import FEATURE_INTERPS
+    from ..eval.report import ROUGHNESS_COLUMNS, TABLE2_COLUMNS
     from ..io.checkpoints import resolve_device
     from .common import console, progress_callback
 
@@ -45,7 +48,9 @@ def evaluate(
         raise ConfigError(f"--points {points} is too few for a stable Chamfer distance; use >= 1000")
     if render_size < 16:
         raise ConfigError(f"--render-size {render_size} must be >= 16")
-    settings = runner.EvalSettings(resolution=resolution, n_points=points)
+    if feature_interp is not None and feature_interp not in FEATURE_INTERPS:
+        raise ConfigError(f"--feature-interp {feature_interp!r}: choose one of {', '.join(FEATURE_INTERPS)}")
+    settings = runner.EvalSettings(resolution=resolution, n_points=points, feature_interp=feature_interp)
     runner.MeshConfig(resolution=resolution)  # validate before loading anything
     dev = resolve_device(device)
     if data is not None:
@@ -72,10 +77,11 @@ def evaluate(
                                  progress=cb, source=source)
 
     table = Table(title=f"phorhum evaluate ({len(examples)} examples) -> {record['out_dir']}")
+    cols = TABLE2_COLUMNS + ROUGHNESS_COLUMNS
     table.add_column("checkpoint")
-    for _, header, _ in TABLE2_COLUMNS:
+    for _, header, _ in cols:
         table.add_column(header)
     for b in record["checkpoints"]:
         m = b["mean"]
-        table.add_row(b["tag"], *["n/a" if m.get(k) is None else f"{m[k]:.{d}f}" for k, _, d in TABLE2_COLUMNS])
+        table.add_row(b["tag"], *["n/a" if m.get(k) is None else f"{m[k]:.{d}f}" for k, _, d in cols])
     console.print(table)

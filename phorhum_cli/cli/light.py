@@ -13,10 +13,13 @@ def light(
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network (default: the shipped weights)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
 ) -> None:
-    """Write the 16-d illumination code l the encoder reads from IMAGE (sh9 is null: no SH head)."""
+    """Write the 16-d illumination code l the encoder reads from IMAGE, and its SH9 fit.
+
+    sh9 (9x3): shading s(n, l) = sum_k c_k Y_k(n), real orthonormal SH, Y-up like the meshes (see the file).
+    """
     from phorhum_cli.io.checkpoints import load_model, resolve_device
     from phorhum_cli.io.images import load_image
-    from phorhum_cli.light import estimate_light, save_light
+    from phorhum_cli.light import estimate_light, save_fitted_light
 
     from .common import console
 
@@ -24,8 +27,10 @@ def light(
     dev = resolve_device(device)
     model = load_model(checkpoint, dev)
     code = estimate_light(model, img, dev)
-    save_light(out, code, source=str(image), checkpoint=None if checkpoint is None else str(checkpoint))
-    console.print(f"light code ({code.size} values, |l| = {float((code ** 2).sum() ** 0.5):.3f}) -> {out}")
+    _, err = save_fitted_light(out, model, code, dev, source=str(image),
+                               checkpoint=None if checkpoint is None else str(checkpoint))
+    console.print(f"light code ({code.size} values, |l| = {float((code ** 2).sum() ** 0.5):.3f}) "
+                  f"and SH9 fit (relative error {err:.3f}) -> {out}")
 
 
 def register(app: typer.Typer) -> None:

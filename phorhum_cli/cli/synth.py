@@ -6,14 +6,6 @@ from pathlib import Path
 import typer
 
 
-def _default_hdri_dir() -> Path:
-    cwd = Path.cwd() / ".." / "shared" / "hdri"
-    if cwd.is_dir():
-        return cwd
-    repo = Path(__file__).resolve().parents[2]
-    return repo.parent / "shared" / "hdri"
-
-
 def register(app: typer.Typer) -> None:
     @app.command()
     def synth(
@@ -26,7 +18,7 @@ def register(app: typer.Typer) -> None:
         shard: str = typer.Option("0/1", "--shard", help="i/n: generate examples with index % n == i."),
         views_per_subject: int = typer.Option(None, "--views-per-subject",
                                               help="Examples per subject (default 1 for train, 5 for test)."),
-        hdri_dir: Path = typer.Option(None, "--hdri-dir", help="Environment maps (default ../shared/hdri)."),
+        hdri_dir: Path = typer.Option(None, "--hdri-dir", help="Your own folder of .exr/.hdr environment maps (default: the CC0 set shipped in the package)."),
         preview: bool = typer.Option(False, "--preview", help="Also write DIR/preview.png."),
     ) -> None:
         """Render clothed Anny people: images, albedo, normals, SH light, labelled points."""
@@ -44,7 +36,9 @@ def register(app: typer.Typer) -> None:
             si, sn = (int(x) for x in shard.split("/"))
         except ValueError:
             raise ConfigError(f"--shard must look like i/n, e.g. 0/4 (got {shard!r})") from None
-        hd = hdri_dir if hdri_dir is not None else _default_hdri_dir()
+        from phorhum_cli.data import HDRI_DIR
+
+        hd = hdri_dir if hdri_dir is not None else HDRI_DIR
         vps = views_per_subject if views_per_subject is not None else (5 if split == "test" else 1)
         # Argument errors first (the config validates itself), then the environment.
         cfg = SynthConfig(out=out, count=count, seed=seed, split=split, resolution=resolution, workers=workers,

@@ -12,7 +12,6 @@ import logging
 import math
 import os
 import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -21,6 +20,7 @@ import numpy as np
 
 from .. import camera
 from ..errors import ConfigError, InputImageError, MeshError
+from ..io.atomic import mkdtemp
 from ..io.jsonfile import read_json
 
 log = logging.getLogger(__name__)
@@ -281,7 +281,7 @@ def write_group(pic: GroupPicture, out_png: Path, names: list[str], extra: dict 
 
     out_png = Path(out_png)
     stem, parent = out_png.stem, out_png.parent
-    tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.", dir=parent))
+    tmp = Path(mkdtemp(prefix=f".{stem}.", dir=parent))
     try:
         files = {"image": f"{stem}.png"}
         save_png(tmp / files["image"], pic.image)

@@ -244,8 +244,8 @@ def save_crop(result: CropResult, out_dir: Path, stem: str) -> dict[str, Path]:
     """Write ``stem.png`` (crop), ``stem.json`` (box + transform) and ``stem_mask.png``."""
     import json
     import os
-    import tempfile
 
+    from ..io.atomic import mkstemp
     from ..io.images import save_png
 
     out_dir = Path(out_dir)
@@ -257,7 +257,7 @@ def save_crop(result: CropResult, out_dir: Path, stem: str) -> dict[str, Path]:
         save_png(paths["mask"], np.repeat(result.mask[..., None], 3, axis=-1))
     meta = result.to_json()
     meta["files"] = {k: v.name for k, v in paths.items()}
-    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=".json", dir=out_dir)
+    fd, tmp = mkstemp(prefix=f".{stem}.", suffix=".json", dir=out_dir)
     with os.fdopen(fd, "w") as fh:
         json.dump(meta, fh, indent=2)
     os.replace(tmp, paths["json"])

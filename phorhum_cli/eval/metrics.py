@@ -16,6 +16,11 @@ Units and conventions, as implemented (meshes are in metres, camera frame):
   same method on both meshes (generalised winding numbers, robust to overlapping shells).
 * **PSNR** (dB) and **SSIM** of float images in [0, 1] (``data_range = 1``); with a mask, PSNR uses
   the MSE over masked pixels and SSIM the mean of scikit-image's SSIM map over masked pixels.
+* **Roughness** (degrees): mean angle between the unit normals of 4-neighbouring pixels (right
+  and down neighbours) that both lie inside a mask: 0 for a plane, pi / (2 r) radians over the
+  disc of a sphere r pixels in radius (:func:`normal_roughness`). The evaluator takes it of the rendered predicted normals and of
+  the true normal image over the same pixels; their ratio is 1.0 when the prediction is as
+  smooth as the truth (kinks of the feature grid push it up).
 * **LPIPS**: ``None`` unless the ``lpips`` package and its AlexNet backbone weights are already on
   disk; nothing is ever downloaded.
 """
@@ -214,6 +219,44 @@ def lpips_distance(gt: np.ndarray, pred: np.ndarray) -> float | None:
 
     with torch.no_grad():
         return float(_LPIPS_MODEL(t(gt), t(pred)).item())
+
+
+def normal_roughness(normals: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Mean angle (degrees) between the normals of neighbouring pixels inside ``mask``.
+
+    normals (H, W, 3) float, any length (normalised here; zero vectors count as outside);
+    mask (H, W) bool (default: every pixel with a non-zero normal). Each pixel is paired with
+    its right and its lower neighbour; a pair counts when both lie inside. Angles come from
+    ``atan2(|a x b|, a . b)`` in float64, accurate for the sub-degree angles of smooth surfaces.
+    A sphere of radius r pixels scores pi / (2 r) radians over its disc (1 / r at its centre);
+    NaN when no pair lies inside.
+    """
+    n = np.asarray(normals, np.float64)
+    if n.ndim != 3 or n.shape[-1] != 3:
+        raise ValueError(f"normals must be (H, W, 3), got {n.shape}")
+    length = np.linalg.norm(n, axis=-1)  # (H, W)
+    inside = length > 1e-6
+    if mask is not None:
+        if mask.shape != n.shape[:2]:
+            raise ValueError(f"mask shape {mask.shape} does not match normals {n.shape[:2]}")
+        inside &= np.asarray(mask, bool)
+    n = n / np.maximum(length, 1e-12)[..., None]
+    angles = []
+    for a, b, ok in ((n[:, :-1], n[:, 1:], inside[:, :-1] & inside[:, 1:]),
+                     (n[:-1], n[1:], inside[:-1] & inside[1:])):
+        a, b = a[ok], b[ok]  # (K, 3)
+        angles.append(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1)))
+    angles = np.concatenate(angles)
+    if angles.size == 0:
+        return float("nan")
+    return float(np.degrees(angles.mean()))
+
+
+def roughness_ratio(pred_deg: float, true_deg: float) -> float:
+    """pred / true roughness: 1.0 = as smooth as the truth; NaN when the truth is 0 or NaN."""
+    if not (true_deg > 0) or not np.isfinite(pred_deg):
+        return float("nan")
+    return float(pred_deg / true_deg)
 
 
 def image_metrics(gt: np.ndarray, pred: np.ndarray, mask: np.ndarray | None = None) -> dict[str, float | None]:

@@ -9,6 +9,11 @@ TABLE2_COLUMNS = [("ch", "Ch. ↓", 2), ("iou", "IoU ↑", 2), ("nc", "NC ↑", 
                   ("albedo_ssim", "A SSIM ↑", 2), ("albedo_lpips", "A LPIPS ↓", 2), ("albedo_psnr", "A PSNR ↑", 2)]
 """(key, header, decimals): 3D metrics | rendered normals | shaded rendering | albedo rendering."""
 
+ROUGHNESS_COLUMNS = [("roughness_pred_deg", "rough. pred °", 2), ("roughness_true_deg", "rough. true °", 2),
+                     ("roughness_ratio", "rough. ratio", 2)]
+"""Mean angle between neighbouring pixels' front normals: prediction, truth, their ratio (1 = as
+smooth as the truth). Not in the paper's table."""
+
 EXTRA_COLUMNS = [("chamfer_l1_cm", "Ch-L1 cm", 2), ("p2s_rec_to_gt_cm", "P2S r→g cm", 2),
                  ("p2s_gt_to_rec_cm", "P2S g→r cm", 2), ("back_normals_ssim", "back N SSIM", 2),
                  ("back_normals_psnr", "back N PSNR", 2), ("back_albedo_ssim", "back A SSIM", 2),
@@ -45,11 +50,16 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
 
 def results_markdown(record: dict) -> str:
     """results.md of an evaluation record (results.json): one row block per checkpoint."""
-    cols = TABLE2_COLUMNS + EXTRA_COLUMNS
+    cols = TABLE2_COLUMNS + ROUGHNESS_COLUMNS + EXTRA_COLUMNS
     lines = [f"# phorhum evaluate: {record.get('source', '')}", "",
              "Ch. = bidirectional Chamfer-L2 x1e-3 m² after similarity ICP; IoU volumetric; NC normal "
              "consistency. N / S / A = rendered normals / shaded / albedo, front view, inside the union "
-             "of masks (PSNR dB). LPIPS n/a: no local weights.", ""]
+             "of masks (PSNR dB). LPIPS n/a: no local weights. rough. = mean angle between "
+             "neighbouring pixels' front normals inside both masks, predicted / true, and their ratio "
+             "(mean row: ratio of the means).", ""]
+    interps = {b["tag"]: b.get("feature_interp") for b in record["checkpoints"]}
+    if any(interps.values()):
+        lines += ["Feature interpolation: " + ", ".join(f"{t}: {m}" for t, m in interps.items()), ""]
     header = ["checkpoint", "example"] + [h for _, h, _ in cols]
     rows = []
     for b in record["checkpoints"]:
@@ -66,13 +76,15 @@ def readme_table(record: dict | None = None, names: dict[str, str] | None = None
     """Markdown table in the paper's Table 2 layout: the paper's rows (their test set) and the
     mean row of each checkpoint in ``record`` (our test set). ``names`` maps checkpoint tags to
     row labels."""
-    header = ["method", "test set"] + [h for _, h, _ in TABLE2_COLUMNS]
-    rows = [[name, "theirs (paper)"] + [_fmt(v, 2, "--") for v in vals] for name, vals in PAPER_ROWS]
+    cols = TABLE2_COLUMNS + ROUGHNESS_COLUMNS
+    header = ["method", "test set"] + [h for _, h, _ in cols]
+    rows = [[name, "theirs (paper)"] + [_fmt(v, 2, "--") for v in vals + [_] * len(ROUGHNESS_COLUMNS)]
+            for name, vals in PAPER_ROWS]
     for b in (record or {}).get("checkpoints", []):
         label = (names or {}).get(b["tag"], f"ours: {b['tag']}")
         rows.append([label, f"ours ({record.get('source', '')}, n={len(b['rows'])})"]
-                    + [_fmt(b["mean"].get(k), d) for k, _, d in TABLE2_COLUMNS])
+                    + [_fmt(b["mean"].get(k), d) for k, _, d in cols])
     lines = ["3D metrics (Ch. ×10⁻³, IoU, NC) | rendered normals N | shaded rendering S | albedo "
-             "rendering A. Paper rows are copied from Table 2 of the paper and were measured on their "
-             "test set, not ours.", ""]
+             "rendering A | roughness of the front normals (not in the paper). Paper rows are copied "
+             "from Table 2 of the paper and were measured on their test set, not ours.", ""]
     return "\n".join(lines + _table(header, rows))

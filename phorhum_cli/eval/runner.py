@@ -12,6 +12,9 @@ Per example (paper §4.1):
   mask and are compared inside the *union* of the two masks, so missing and extra surface both
   count. Back metrics (``back_*``, normals and albedo only: a back photo does not exist) compare
   renders of both meshes turned 180 degrees about the vertical axis through the GT mesh centre.
+* **roughness** of the front normals: mean angle between neighbouring pixels' normals of the
+  rendered prediction and of the GT normal map, both over the *intersection* of the two masks
+  (the same pixels), and their ratio (1.0 = as smooth as the truth).
 """
 from __future__ import annotations
 
@@ -76,6 +79,9 @@ class EvalSettings:
     """Samples per mesh that ICP matches."""
     icp_scale: bool = True
     """Fit a uniform scale in ICP (the paper's scale ambiguity); False: rigid ICP."""
+    feature_interp: str | None = None
+    """Read every checkpoint's features with this interpolation ("bilinear" | "bicubic")
+    instead of the one its config stores (None: as stored). Same weights either way."""
 
 
 # ------------------------------------------------------------------------------- test sets
@@ -204,6 +210,7 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
         rec_mask = rec_back_mask = np.zeros((R, R), bool)
     row.update(_image_scores("", gt_front, rec_front, ex.mask | rec_mask, IMAGE_KEYS))
     row.update(_image_scores("back_", gt_back, rec_back, gt_back_mask | rec_back_mask, ("normals", "albedo")))
+    row.update(roughness_scores(rec_front["normals"] * 2.0 - 1.0, ex.normal_front, ex.mask & rec_mask))
 
     if len(rec.faces):
         rec_mesh = _mesh(rec.vertices, rec.faces)
@@ -243,14 +250,29 @@ def side_by_side(pictures: dict[str, np.ndarray]) -> np.ndarray:
     return np.concatenate(rows, axis=0)
 
 
+def roughness_scores(pred_normals: np.ndarray, true_normals: np.ndarray, mask: np.ndarray) -> dict:
+    """{'roughness_pred_deg', 'roughness_true_deg', 'roughness_ratio'} of two (R, R, 3) normal
+    maps (any length, decoded from colours or not) over the same (R, R) bool ``mask``."""
+    pred = M.normal_roughness(pred_normals, mask)
+    true = M.normal_roughness(true_normals, mask)
+    return {"roughness_pred_deg": pred, "roughness_true_deg": true,
+            "roughness_ratio": M.roughness_ratio(pred, true)}
+
+
 # ------------------------------------------------------------------------------- a whole run
 def mean_row(rows: list[dict]) -> dict:
-    """Mean of every numeric metric over rows (NaN and None skipped; all-None stays None)."""
+    """Mean of every numeric metric over rows (NaN and None skipped; all-None stays None).
+
+    Except ``roughness_ratio``: the ratio of the mean roughnesses, so that the mean row reads
+    pred / true (a mean of per-example ratios would let one near-flat truth dominate).
+    """
     out: dict = {"example": "mean"}
     keys = [k for k in rows[0] if k != "example"] if rows else []
     for k in keys:
         vals = [r[k] for r in rows if isinstance(r.get(k), (int, float)) and not math.isnan(r[k])]
         out[k] = float(np.mean(vals)) if vals else None
+    if out.get("roughness_pred_deg") is not None and out.get("roughness_true_deg") is not None:
+        out["roughness_ratio"] = M.roughness_ratio(out["roughness_pred_deg"], out["roughness_true_deg"])
     return out
 
 
@@ -277,6 +299,10 @@ def evaluate(examples: list, checkpoints: list[str | None], out_dir: str | Path,
         raise OutputError(f"{out} already holds results; pass --force to overwrite them or choose another --out")
     load = load or load_model
     models = [(c, load(c, device)) for c in checkpoints]  # fail on a bad checkpoint before any work
+    if settings.feature_interp is not None:
+        from ..model.phorhum import with_feature_interp
+
+        models = [(c, with_feature_interp(m, settings.feature_interp)) for c, m in models]
     out = check_writable_dir(out)
     blocks = []
     total = len(examples) * len(models)
@@ -300,6 +326,7 @@ def evaluate(examples: list, checkpoints: list[str | None], out_dir: str | Path,
             done += 1
             log.info("%s %s: ch %.3f iou %.3f", tag, ex.name, row.get("ch", math.nan), row.get("iou", math.nan))
         blocks.append({"checkpoint": None if ckpt is None else str(ckpt), "tag": tag,
+                       "feature_interp": getattr(getattr(model, "cfg", None), "feature_interp", None),
                        "rows": rows, "mean": mean_row(rows)})
     if progress:
         progress("evaluate", total, total)
@@ -309,6 +336,8 @@ def evaluate(examples: list, checkpoints: list[str | None], out_dir: str | Path,
                         "chamfer_l1_cm": "mean of the two directional mean NN distances, cm",
                         "p2s_*_cm": "mean exact point-to-surface distance, cm",
                         "iou": "volumetric IoU", "nc": "normal consistency, mean |cos|",
+                        "roughness_*_deg": "mean angle between neighbouring pixels' front normals (rendered prediction / GT map) inside the intersection of their masks, degrees",
+                        "roughness_ratio": "roughness_pred_deg / roughness_true_deg (mean row: ratio of the means); 1.0 = as smooth as the truth",
                         "*_ssim / *_psnr": "inside the union of GT and reconstruction masks; PSNR in dB, data range 1",
                         "*_lpips": "null: LPIPS weights are not available locally"},
               "checkpoints": blocks}

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputImageError, OutputError
+from .atomic import mkstemp
 
 MAX_PIXELS = 100_000_000
 """Larger images are refused before decoding (decompression-bomb guard)."""
@@ -99,7 +100,7 @@ def save_png(path: str | Path, image: np.ndarray) -> None:
     if arr.dtype != np.uint8:
         arr = (np.clip(arr, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    fd, tmp = mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
     os.close(fd)
     try:
         Image.fromarray(arr).save(tmp, format="PNG")

@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ConfigError
+from .atomic import mkstemp
 
 FORMATS = ("glb", "obj", "ply")
 
@@ -37,7 +37,7 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
     data = mesh.export(file_type=fmt)
     if isinstance(data, str):
         data = data.encode()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".{fmt}", dir=path.parent)
+    fd, tmp = mkstemp(prefix=f".{path.stem}.", suffix=f".{fmt}", dir=path.parent)
     with os.fdopen(fd, "wb") as fh:
         fh.write(data)
     os.replace(tmp, path)

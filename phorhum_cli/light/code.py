@@ -1,8 +1,13 @@
 """The illumination code l (paper §3.3, §4.2): estimate it from any photo, save and load it.
 
-Light files are JSON: ``{"format": "phorhum-light/1", "code": [L floats], "sh9": null | 9x3,
-"source": ...}``. ``sh9`` stays null: the network has no spherical-harmonics head, so l is only
-meaningful to the shading network of the checkpoint that produced it.
+Light files are JSON: ``{"format": "phorhum-light/1", "code": [L floats], "sh9": 9x3 | null,
+"sh9_rel_error": float | null, "sh9_convention": {...}, "source": ..., "checkpoint": ...,
+"note": ...}``. ``code`` is the network's own l, meaningful only to the shading network of
+the checkpoint that produced it. ``sh9`` is a least-squares fit of that network's shading
+s(n, l) by second-order spherical harmonics (:mod:`phorhum_cli.light.sh9`: real orthonormal
+SH, coefficients of the shading itself, Y-up frame of the exported meshes), for any renderer;
+``sh9_rel_error`` says how much of s it misses. ``sh9`` is null only when the writer had no
+network to fit (``save_light`` without ``sh9``).
 """
 from __future__ import annotations
 
@@ -10,13 +15,14 @@ import json
 import logging
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputImageError, LightError
+from ..io.atomic import mkstemp
 from ..io.jsonfile import read_json
+from .sh9 import SH9_CONVENTION, fit_sh9
 
 log = logging.getLogger(__name__)
 
@@ -59,20 +65,41 @@ def estimate_light(model, image_rgb: np.ndarray, device="cpu", person: bool = Fa
 
 
 def save_light(path: str | Path, code: np.ndarray, source: str | None = None,
-               sh9: np.ndarray | None = None, checkpoint: str | None = None) -> Path:
-    """Write a light file atomically; return its path."""
+               sh9: np.ndarray | None = None, checkpoint: str | None = None,
+               sh9_rel_error: float | None = None, sh9_dirs: int | None = None) -> Path:
+    """Write a light file atomically; return its path.
+
+    code : (L,) the network's illumination code. sh9 : (9, 3) SH coefficients from
+    :func:`phorhum_cli.light.sh9.fit_sh9` (Y-up, shading convention) or None;
+    ``sh9_rel_error`` and ``sh9_dirs`` (directions fitted over) come from the same fit.
+    """
     path = Path(path)
     rec = {"format": LIGHT_FORMAT, "code": [float(v) for v in np.asarray(code).ravel()],
            "sh9": None if sh9 is None else np.asarray(sh9, float).reshape(9, 3).tolist(),
+           "sh9_rel_error": None if sh9_rel_error is None else float(sh9_rel_error),
+           "sh9_convention": None if sh9 is None else {**SH9_CONVENTION, "n_dirs": sh9_dirs},
            "source": source, "checkpoint": checkpoint,
-           "note": "sh9 is null: this network has no spherical-harmonics head; the code is only "
-                   "meaningful to the shading network of the same checkpoint"}
+           "note": ("code is only meaningful to the shading network of the same checkpoint; sh9 is "
+                    "that network's shading s(n, code) fitted by 9 real SH per colour (see "
+                    "sh9_convention), usable by any renderer, to within sh9_rel_error"
+                    if sh9 is not None else
+                    "code is only meaningful to the shading network of the same checkpoint; sh9 is "
+                    "null because no network was at hand to fit it (`phorhum light` fills it)")}
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".json", dir=path.parent)
+    fd, tmp = mkstemp(prefix=f".{path.stem}.", suffix=".json", dir=path.parent)
     with os.fdopen(fd, "w") as fh:
         json.dump(rec, fh, indent=1)
     os.replace(tmp, path)
     return path
+
+
+def save_fitted_light(path: str | Path, model, code: np.ndarray, device="cpu", source: str | None = None,
+                      checkpoint: str | None = None, n_dirs: int = 10000) -> tuple[Path, float]:
+    """Fit SH9 to ``model``'s shading under code (L,) and write both; return (path, rel_error)."""
+    sh9, err = fit_sh9(model, code, n_dirs=n_dirs, device=device)
+    log.info("SH9 fit of the shading network: relative error %.4f over %d normals", err, n_dirs)
+    return save_light(path, code, source=source, sh9=sh9, checkpoint=checkpoint,
+                      sh9_rel_error=err, sh9_dirs=n_dirs), err
 
 
 def load_light(path: str | Path, dim: int | None = None) -> np.ndarray:

@@ -103,7 +103,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     from ..io.meshes import write_mesh
     from ..render.mesh_render import render_mesh, turn_around
     from ..texture.bake import upright_transform, read_result_dir
-    from .code import save_light
+    from .code import save_fitted_light
 
     cb = progress or (lambda *a: None)
     result_dir, out_dir = Path(result_dir), Path(out_dir)
@@ -138,7 +138,8 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
         save_png(tmp / "relit_turntable.png", np.concatenate(views, axis=1))
         names["turntable"] = "relit_turntable.png"
         cb("render", frames + 2, frames + 2)
-        save_light(tmp / "light.json", code, source=light_source, checkpoint=record.get("checkpoint"))
+        save_fitted_light(tmp / "light.json", model, code, device, source=light_source,
+                          checkpoint=record.get("checkpoint"))
         names["light"] = "light.json"
         atlas, tex = result_dir / "mesh_textured_atlas.npz", result_dir / "mesh_textured.png"
         if atlas.exists() and tex.exists():

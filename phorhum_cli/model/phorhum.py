@@ -1,6 +1,7 @@
 """PHORHUM: G (U-Net) -> pixel-aligned features -> f (SDF + albedo), s (shading), l (light)."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -45,9 +46,13 @@ class Phorhum(nn.Module):
         return Encoding(feats.contiguous(memory_format=torch.channels_last), self.illum(bottleneck))
 
     def sample_features(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
-        """Bilinear pixel access b(G(I), pi(x)): points (B, N, 3) -> features (B, N, C)."""
+        """Pixel access b(G(I), pi(x)): points (B, N, 3) -> features (B, N, C).
+
+        ``cfg.feature_interp`` picks b: bilinear (the paper) or bicubic, whose derivative is
+        continuous across texel edges, so the SDF's gradient (the normals) is too.
+        """
         uv = camera.project(points)  # (B, N, 2)
-        f = F.grid_sample(enc.features, uv[:, :, None, :], mode="bilinear",
+        f = F.grid_sample(enc.features, uv[:, :, None, :], mode=self.cfg.feature_interp,
                           padding_mode="border", align_corners=False)  # (B, C, N, 1)
         return f[..., 0].transpose(1, 2)  # (B, N, C)
 
@@ -92,3 +97,15 @@ def count_parameters(model: nn.Module) -> int:
 def build_model(cfg: ModelConfig) -> Phorhum:
     """A freshly initialised network for ``cfg``."""
     return Phorhum(cfg)
+
+
+def with_feature_interp(model: Phorhum, mode: str) -> Phorhum:
+    """``model`` itself, now sampling its features with ``mode`` ("bilinear" | "bicubic").
+
+    Both modes read the same feature map with the same parameters, so a checkpoint trained
+    with one can be evaluated with the other. Raises ConfigError for an unknown mode.
+    """
+    cfg = dataclasses.replace(model.cfg, feature_interp=mode)  # validates the mode
+    model.cfg = cfg
+    model.field.cfg = cfg
+    return model

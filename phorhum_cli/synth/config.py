@@ -5,6 +5,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from phorhum_cli.config import check as _check
+from phorhum_cli.data import HDRI_DIR
 
 TEST_HDRIS: tuple[str, ...] = ("blender_world_courtyard.exr", "polyhaven_studio_small_03_1k.exr",
                                "polyhaven_venice_sunset_1k.hdr")
@@ -42,8 +43,8 @@ class SynthConfig:
     """Points uniform in camera.box_bounds()."""
     near_sigmas: tuple[float, ...] = (0.01, 0.02, 0.05)
     """Standard deviations (m) of the near-surface offsets; each point picks one at random."""
-    hdri_dir: Path = Path("../shared/hdri")
-    """Folder of equirectangular environment maps (.exr/.hdr)."""
+    hdri_dir: Path = HDRI_DIR
+    """Folder of equirectangular environment maps (.exr/.hdr); default: the CC0 set in the package."""
     scenes_dir: Path | None = None
     """Folder of background photos (.jpg); None -> hdri_dir/../scenes when it exists."""
     scene_background_prob: float = 0.25

@@ -186,7 +186,7 @@ def make_example(cfg: SynthConfig, rig: Rig, lights: Lights, index: int, subject
     timer.add("sampling", time.perf_counter() - t0)
 
     meta = {"index": index, "split": cfg.split, "seed": cfg.seed, "subject_index": si, "view": view,
-            **subject.meta, "placement": placement.to_dict(), "hdri": hdri.name, "env_rotation": lrot,
+            **subject.meta, "body": _body_record(subject.meta["body"], placement), "placement": placement.to_dict(), "hdri": hdri.name, "env_rotation": lrot,
             "env_to_camera": np.round(rot, 6).tolist(), "exposure": round(exposure, 6), "background": bg_meta,
             "components": scene.names,
             "mesh": "component faces with a vertex outside every other component, concatenated (not trimmed)"}
@@ -204,6 +204,16 @@ def make_example(cfg: SynthConfig, rig: Rig, lights: Lights, index: int, subject
         "meta": np.array(json.dumps(meta, sort_keys=True)),
     })
     return out
+
+
+def _body_record(shape_pose: dict, placement) -> dict:
+    """The example's true body as a ``phorhum-body/1`` record (exact floats; see body.params)."""
+    from phorhum_cli.body.params import BODY_FORMAT, FRAME_NOTE
+
+    return {"format": BODY_FORMAT, **shape_pose,
+            "rotation": np.asarray(placement.rotation, float).tolist(),
+            "translation": [float(x) for x in placement.translation], "frame": FRAME_NOTE,
+            "anny": "anny==0.6.2, default rig and topology"}
 
 
 def _fill_cracks(scene: PlacedScene, dirs: np.ndarray, first, last, r: int) -> None:

@@ -67,25 +67,29 @@ def _rot(rotvec: tuple[float, float, float]) -> torch.Tensor:
     return roma.rotvec_to_rotmat(torch.tensor(rotvec, dtype=torch.float32))
 
 
+def pose_rotvecs(pose: PoseParams) -> dict[str, list[float]]:
+    """Rotation vector (radians, Anny's local-ref convention) of every bone a pose moves."""
+    return {
+        "upperarm01.L": [pose.arm_swing_l, pose.arm_down_l, 0.0],
+        "upperarm01.R": [pose.arm_swing_r, -pose.arm_down_r, 0.0],
+        "lowerarm01.L": [-pose.elbow_l, 0.0, 0.0],
+        "lowerarm01.R": [-pose.elbow_r, 0.0, 0.0],
+        "upperleg01.L": [-pose.step + 0.0, -pose.leg_spread, 0.0],
+        "upperleg01.R": [0.5 * pose.step, pose.leg_spread, 0.0],
+        "lowerleg01.L": [pose.knee + max(pose.step, 0.0) * 0.3, 0.0, 0.0],
+        "lowerleg01.R": [pose.knee + max(-pose.step, 0.0) * 0.3, 0.0, 0.0],
+        "spine03": [0.0, 0.0, pose.torso_twist],
+        "neck01": [0.0, 0.0, 0.5 * pose.head_turn],
+        "head": [pose.head_nod, 0.0, 0.5 * pose.head_turn],
+        "root": [pose.lean_fwd, pose.lean_side, 0.0],
+    }
+
+
 def pose_matrices(pose: PoseParams, bone_labels: list[str]) -> torch.Tensor:
     """Return Anny pose parameters (1, bones, 4, 4) float32 for a pose."""
     P = torch.eye(4).repeat(1, len(bone_labels), 1, 1)  # (1, B, 4, 4)
     idx = {n: i for i, n in enumerate(bone_labels)}
-    rots = {
-        "upperarm01.L": (pose.arm_swing_l, pose.arm_down_l, 0.0),
-        "upperarm01.R": (pose.arm_swing_r, -pose.arm_down_r, 0.0),
-        "lowerarm01.L": (-pose.elbow_l, 0.0, 0.0),
-        "lowerarm01.R": (-pose.elbow_r, 0.0, 0.0),
-        "upperleg01.L": (-pose.step + 0.0, -pose.leg_spread, 0.0),
-        "upperleg01.R": (0.5 * pose.step, pose.leg_spread, 0.0),
-        "lowerleg01.L": (pose.knee + max(pose.step, 0.0) * 0.3, 0.0, 0.0),
-        "lowerleg01.R": (pose.knee + max(-pose.step, 0.0) * 0.3, 0.0, 0.0),
-        "spine03": (0.0, 0.0, pose.torso_twist),
-        "neck01": (0.0, 0.0, 0.5 * pose.head_turn),
-        "head": (pose.head_nod, 0.0, 0.5 * pose.head_turn),
-        "root": (pose.lean_fwd, pose.lean_side, 0.0),
-    }
-    for name, rv in rots.items():
+    for name, rv in pose_rotvecs(pose).items():
         if name in idx:
-            P[0, idx[name], :3, :3] = _rot(rv)
+            P[0, idx[name], :3, :3] = _rot(tuple(rv))
     return P

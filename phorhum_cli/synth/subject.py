@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import garments as G
-from .pose import PoseParams, pose_matrices, sample_pose
+from .pose import PoseParams, pose_matrices, pose_rotvecs, sample_pose
 from .textures import Material, hair_material, random_garment_material, skin_material
 
 log = logging.getLogger(__name__)
@@ -309,5 +309,8 @@ def generate_subject(rng: np.random.Generator, rig: Rig, subject_id: str) -> Sub
             "height_m": round(height, 4), "pose": pose.to_dict(), "outfit": outfit, "garments": names,
             "skin_tone": round(tone, 4),
             "materials": {c.name: {"pattern": c.material.pattern, "colors": [list(map(lambda x: round(x, 4), col)) for col in c.material.colors]}
-                          for c in comps}}
+                          for c in comps},
+            # exact shape and pose of the body (the example adds its placement): phorhum-body/1
+            "body": {"phenotype": {k: float(x) for k, x in phen.items()},
+                     "bone_rotvecs": {k: [float(x) for x in rv] for k, rv in pose_rotvecs(pose).items()}}}
     return Subject(subject_id, comps, meta)

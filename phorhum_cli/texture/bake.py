@@ -11,7 +11,6 @@ import json
 import logging
 import os
 import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +19,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import ConfigError, MeshError
+from ..io.atomic import mkdtemp
 from .atlas import cluster_decimate, dilate, rasterize_uv, unwrap
 
 log = logging.getLogger(__name__)
@@ -148,7 +148,7 @@ def write_textured(baked: BakedMesh, out_dir: Path, stem: str = "mesh_textured",
 
     out_dir = Path(out_dir)
     mesh = to_textured_trimesh(baked, texture, transform)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.", dir=out_dir))
+    tmp = Path(mkdtemp(prefix=f".{stem}.", dir=out_dir))
     try:
         (tmp / f"{stem}.glb").write_bytes(mesh.export(file_type="glb"))
         text, files = trimesh.exchange.obj.export_obj(mesh, include_texture=True, return_texture=True,

@@ -10,15 +10,13 @@ from phorhum_cli import camera
 from phorhum_cli.detect import Person, crop_from_person, crop_person
 from phorhum_cli.errors import NoPersonError
 
-PHOTOS = Path("/work/shared/photos")
 REPO_EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def _photo(name: str) -> Path:
-    for d in (REPO_EXAMPLES, PHOTOS):
-        if (d / name).exists():
-            return d / name
-    pytest.skip(f"{name} not available")
+    p = REPO_EXAMPLES / name
+    assert p.exists(), f"{p} is missing: examples/ ships the photos the tests use"
+    return p
 
 
 def _iou(a, b) -> float:

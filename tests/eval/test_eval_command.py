@@ -56,6 +56,11 @@ def test_evaluate_writes_results_and_pictures(tiny, monkeypatch):
         assert img.size == (7 * 32, 2 * 32)
     md = (out / "results.md").read_text()
     assert "| **mean** |" in md and "PIFuHD" in md and "n/a" in md
+    # Roughness of the front normals: a smooth sphere against the GT sphere's normal map.
+    assert "rough. ratio" in md and block["feature_interp"] == "bicubic"
+    for r in block["rows"]:
+        assert 0 < r["roughness_true_deg"] < 30 and 0 < r["roughness_pred_deg"] < 30
+    assert m["roughness_ratio"] == pytest.approx(m["roughness_pred_deg"] / m["roughness_true_deg"])
     # No overwrite without --force; with it, fine.
     assert run(monkeypatch, "--data", root / "data", "--checkpoint", ckpt, "--out", out, *FAST) == 2
     assert run(monkeypatch, "--data", root / "data", "--checkpoint", ckpt, "--out", out, "--limit", "1",
@@ -70,6 +75,19 @@ def test_ablation_mode_one_block_per_checkpoint(tiny, monkeypatch):
                "--limit", "1", *FAST) == 0
     rec = json.loads((out / "results.json").read_text())
     assert [b["tag"] for b in rec["checkpoints"]] == ["0-tiny", "1-tiny"]
+
+
+def test_feature_interp_override(tiny, monkeypatch, capsys):
+    root, ckpt = tiny
+    out = root / "interp"
+    assert run(monkeypatch, "--data", root / "data", "-c", ckpt, "--out", out, "--limit", "1",
+               "--feature-interp", "bilinear", *FAST) == 0
+    rec = json.loads((out / "results.json").read_text())
+    assert rec["settings"]["feature_interp"] == "bilinear"
+    assert rec["checkpoints"][0]["feature_interp"] == "bilinear"
+    assert run(monkeypatch, "--data", root / "data", "-c", ckpt, "--out", root / "interp2",
+               "--feature-interp", "nearest", *FAST) == 2
+    assert "--feature-interp" in capsys.readouterr().err
 
 
 def test_bad_inputs_exit_2(tiny, monkeypatch, tmp_path, capsys):

@@ -67,3 +67,104 @@ def test_bad_config_is_rejected():
         ModelConfig.preset("huge")
     with pytest.raises(ConfigError):
         ModelConfig.from_json("{not json")
+
+
+# ------------------------------------------------------------------ feature interpolation
+def _texel_pair_jump(mode: str, u_offset: float) -> float:
+    """|grad d(p + h/2 x) - grad d(p - h/2 x)| for h = 1e-4 m around a point whose projection
+    lies u_offset texels right of a feature texel centre (where bilinear's pieces meet)."""
+    from phorhum_cli.model.phorhum import with_feature_interp
+
+    torch.manual_seed(0)
+    cfg = ModelConfig.tiny()
+    m = build_model(cfg).double()
+    # The geometric init makes the MLP's output tiny; scale it so the features matter.
+    torch.nn.init.normal_(m.field.out.weight, 0.0, 0.3)
+    with_feature_interp(m, mode)
+    enc = m.encode(torch.rand(1, 3, cfg.image_size, cfg.image_size, dtype=torch.float64))
+    W = enc.features.shape[-1]  # 16 texels of 0.14 m at the subject distance
+    u = (2 * 8 + 1) / W - 1 + 2 * u_offset / W
+    v = (2 * 5 + 1) / W - 1 + 0.6 / W
+    z = camera.SUBJECT_DISTANCE
+    p = torch.tensor([[[u * z / camera.FOCAL, v * z / camera.FOCAL, z]]], dtype=torch.float64)
+    dx = torch.tensor([0.5e-4, 0.0, 0.0], dtype=torch.float64)
+    g = [m.query_with_normals(enc, p + s * dx)[2] for s in (-1, 1)]
+    return float((g[1] - g[0]).norm())
+
+
+def test_bicubic_normals_are_continuous_across_a_feature_texel_edge():
+    bilinear_edge, bilinear_inside = _texel_pair_jump("bilinear", 0.0), _texel_pair_jump("bilinear", 0.5)
+    bicubic_edge, bicubic_inside = _texel_pair_jump("bicubic", 0.0), _texel_pair_jump("bicubic", 0.5)
+    # Measured: bilinear 6.0e-3 across the edge vs 2.4e-4 inside a texel (the curvature of the
+    # field over 0.1 mm); bicubic 2.6e-4 / 2.5e-4: the gradient does not jump.
+    assert bilinear_edge > 3e-3 and bilinear_edge > 10 * bilinear_inside
+    assert bicubic_edge < 4e-4 and bicubic_edge < 1.5 * bicubic_inside
+    assert bicubic_inside < 4e-4 and bilinear_inside < 4e-4
+
+
+def test_feature_interp_field_presets_and_validation():
+    from phorhum_cli.model.phorhum import with_feature_interp
+
+    assert ModelConfig.paper().feature_interp == "bilinear"  # the paper's b
+    assert ModelConfig.small().feature_interp == "bicubic"
+    with pytest.raises(ConfigError, match="feature_interp"):
+        ModelConfig(feature_interp="nearest")
+    m = build_model(ModelConfig.tiny())
+    assert with_feature_interp(m, "bilinear").cfg.feature_interp == "bilinear"
+    with pytest.raises(ConfigError):
+        with_feature_interp(m, "cubic")
+    # the same parameters read either way: bicubic equals bilinear on texel centres
+    enc = m.encode(torch.rand(1, 3, 32, 32))
+    W = enc.features.shape[-1]
+    uv = (2 * torch.arange(3, 6, dtype=torch.float32) + 1) / W - 1
+    z = camera.SUBJECT_DISTANCE
+    p = torch.stack([uv * z / camera.FOCAL, uv * z / camera.FOCAL, torch.full_like(uv, z)], -1)[None]  # (1, 3, 3)
+    a = with_feature_interp(m, "bilinear").sample_features(enc, p)
+    b = with_feature_interp(m, "bicubic").sample_features(enc, p)
+    assert torch.allclose(a, b, atol=1e-5)
+
+
+def _old_checkpoint(tmp_path, cfg: ModelConfig):
+    """A checkpoint as written before ModelConfig had feature_interp."""
+    import dataclasses
+    import json
+
+    from phorhum_cli.io.checkpoints import FORMAT, atomic_save_tensors
+
+    model = build_model(cfg)
+    raw = dataclasses.asdict(cfg)
+    del raw["feature_interp"]
+    path = tmp_path / f"old-{cfg.name}.safetensors"
+    atomic_save_tensors(model.state_dict(), path, {"format": FORMAT, "model_config": json.dumps(raw)})
+    return path, model
+
+
+@pytest.mark.parametrize("name, expected", [("tiny", "bicubic"), ("small", "bicubic"),
+                                            ("paper", "bilinear"), ("mine", "bilinear")])
+def test_old_config_checkpoints_load_with_their_presets_interpolation(tmp_path, name, expected):
+    import dataclasses
+
+    from phorhum_cli.io.checkpoints import load_model
+
+    path, model = _old_checkpoint(tmp_path, dataclasses.replace(ModelConfig.tiny(), name=name))
+    loaded = load_model(path)
+    assert loaded.cfg.feature_interp == expected
+    for k, v in model.state_dict().items():
+        assert torch.equal(loaded.state_dict()[k], v)
+
+
+def test_new_checkpoints_keep_their_interpolation(tmp_path):
+    import dataclasses
+
+    from phorhum_cli.io.checkpoints import load_model, save_model
+
+    cfg = dataclasses.replace(ModelConfig.tiny(), feature_interp="bilinear")
+    save_model(build_model(cfg), tmp_path / "new.safetensors")
+    assert load_model(tmp_path / "new.safetensors").cfg == cfg
+
+
+def test_shipped_weights_load_with_bicubic_features():
+    from phorhum_cli.io.checkpoints import load_model
+
+    m = load_model(None)  # its stored config predates feature_interp
+    assert m.cfg.name == "small" and m.cfg.feature_interp == "bicubic"

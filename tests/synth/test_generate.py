@@ -8,8 +8,7 @@ import pytest
 
 from phorhum_cli.errors import DatasetError
 
-HDRI = Path(__file__).resolve().parents[3] / "shared" / "hdri"
-pytestmark = pytest.mark.skipif(not HDRI.is_dir(), reason="needs ../shared/hdri")
+from phorhum_cli.data import HDRI_DIR as HDRI  # the lighting set shipped in the package
 
 
 def _cfg(out, **kw):

@@ -1,0 +1,319 @@
+"""Fit the Anny body to one person crop: shape, pose and placement in phorhum's camera.
+
+Energy (minimised with Adam in torch on the CPU, all hypotheses in one batch):
+
+* ``kp2d``  robust (pseudo-Huber), visibility-weighted reprojection of Anny's keypoints onto
+  MediaPipe's 2D landmarks under ``phorhum_cli.camera``;
+* ``kp3d``  Anny's keypoints against MediaPipe's 3D world landmarks after a similarity alignment
+  (they carry the depth that 2D lacks: which arm is in front); legs weigh little because
+  MediaPipe's world depths put the ankles 10-25 cm behind the hips of standing people;
+* ``sil``   body vertices must project inside the person's mask (the mask's outside distance
+  transform sampled with ``grid_sample``); clothing, hair and held objects make the mask larger
+  than the body, so nothing pulls the body outward: it is fitted inside the silhouette;
+* ``prior`` bone rotations small (spine and neck stiffer), elbows and knees bend only the
+  anatomical way, the body upright, phenotype near the population mean.
+
+Stages: placement only, then pose + shape on keypoints, then + silhouette. Two hypotheses run
+side by side: MediaPipe's left/right labels as given and exchanged (from behind, MediaPipe
+often labels a person as if seen from the front); the fit that explains landmarks and
+silhouette better wins, which also decides whether the person faces the camera.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .. import camera
+from .landmarks import Landmarks
+from .model import ANNY_TO_CAMERA, KEYPOINTS, PHENOTYPES, AnnyBody
+from .params import BodyParams
+
+log = logging.getLogger(__name__)
+
+FIT_BONES: tuple[str, ...] = (
+    "spine03", "spine01", "neck01", "head", "upperarm01.L", "upperarm01.R", "lowerarm01.L",
+    "lowerarm01.R", "upperleg01.L", "upperleg01.R", "lowerleg01.L", "lowerleg01.R", "foot.L", "foot.R")
+"""Bones whose rotations are fitted (Anny local-ref rotation vectors)."""
+
+FIT_PHENOTYPES: tuple[str, ...] = ("gender", "muscle", "weight", "height", "proportions")
+"""Phenotype values that are fitted; age stays at FitConfig.age (adult)."""
+
+_K = {k: i for i, k in enumerate(KEYPOINTS)}
+_BONE_PRIOR = {"spine03": 8.0, "spine01": 8.0, "neck01": 4.0, "head": 2.0, "foot.L": 2.0, "foot.R": 2.0}
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """How the body is fitted."""
+
+    steps: tuple[int, int, int] = (40, 100, 60)
+    """Adam iterations of the three stages (placement; pose + shape; + silhouette)."""
+    lr: float = 0.03
+    """Adam learning rate (rotation vectors in radians, translation in metres, phenotype logits)."""
+    age: float = 0.6
+    """Anny age value held fixed (0.5 ~ 25 years, 0.6 ~ 35)."""
+    sigma_px: float = 6.0
+    """Scale (crop pixels at 512) of the robust reprojection term."""
+    w_kp2d: float = 1.0
+    w_kp3d: float = 0.3
+    """Weight of the world-landmark term."""
+    w_sil: float = 0.5
+    w_pose: float = 0.02
+    w_hinge: float = 1.0
+    w_upright: float = 0.5
+    w_shape: float = 0.02
+    hypotheses: bool = True
+    """Also fit with MediaPipe's left/right labels exchanged and keep the better fit."""
+    kp_support: int = 64
+    """Vertices kept per keypoint of Anny's dense regressor (0.2 mm from the dense one)."""
+    sil_vertices: int = 1500
+    """Body vertices whose projections the silhouette term checks."""
+    converged_px: float = 12.0
+    """A fit whose mean visible-keypoint residual (px at 512) stays above this is not converged."""
+
+
+@dataclass
+class FitResult:
+    """A fitted body with its diagnostics."""
+
+    params: BodyParams
+    energies: dict[str, float]
+    """Final value of each energy term (after weighting), and 'total'."""
+    residuals_px: dict[str, float]
+    """2D residual (crop pixels) of each visible keypoint."""
+    mean_residual_px: float
+    converged: bool
+    facing: str
+    """'camera' (the person faces the camera within +-90 deg) or 'away'."""
+    labels_swapped: bool
+    """Whether MediaPipe's left/right labels were exchanged by the winning hypothesis."""
+    hypotheses: list[dict] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def _kp_weights_3d() -> torch.Tensor:
+    w = np.full(len(KEYPOINTS), 0.2)
+    for k in ("left_elbow", "right_elbow", "left_wrist", "right_wrist"):
+        w[_K[k]] = 1.0
+    for k in ("left_shoulder", "right_shoulder", "left_hip", "right_hip"):
+        w[_K[k]] = 0.5
+    return torch.tensor(w, dtype=torch.float32)
+
+
+def _yaw_rotation(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]) @ ANNY_TO_CAMERA
+
+
+def initial_yaw(lm: Landmarks) -> float:
+    """Facing from the world landmarks: the yaw (about the camera's vertical) that turns the
+    person's left (shoulders and hips, right -> left) to where MediaPipe sees it."""
+    w = lm.world
+    left = (w[_K["left_shoulder"]] - w[_K["right_shoulder"]]) + (w[_K["left_hip"]] - w[_K["right_hip"]])
+    if not np.any(left):  # no world landmarks: use the 2D order (facing the camera if left is on the right)
+        d = (lm.ndc[_K["left_shoulder"], 0] - lm.ndc[_K["right_shoulder"], 0])
+        return 0.0 if d >= 0 else math.pi
+    # Ry(a) @ [1, 0, 0] = [cos a, 0, -sin a]
+    return math.atan2(-left[2], left[0])
+
+
+def _distance_outside(mask: np.ndarray) -> np.ndarray:
+    """(S, S) float32: distance (pixels) from each pixel to the person's mask, 0 inside."""
+    import cv2
+
+    outside = (mask < 0.5).astype(np.uint8)
+    return cv2.distanceTransform(outside, cv2.DIST_L2, 5).astype(np.float32)
+
+
+def _sil_subset(body: AnnyBody, n: int) -> torch.Tensor:
+    # evenly spread over the mesh; the tiny inner parts (eyes, mouth) are included but harmless
+    step = max(1, body.n_vertices // n)
+    return torch.arange(0, body.n_vertices, step)
+
+
+def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg: FitConfig = FitConfig(),
+             progress=None) -> FitResult:
+    """Fit Anny to landmarks (and optionally a (S, S) person mask of the same crop)."""
+    t_start = time.perf_counter()
+    hyps = [lm, lm.swapped()] if cfg.hypotheses else [lm]
+    B = len(hyps)
+    S = lm.size
+    px = S / 2.0  # NDC -> pixels
+    scale512 = S / 512.0
+    dev = body.device
+
+    uv = torch.tensor(np.stack([h.ndc for h in hyps]), dtype=torch.float32, device=dev)  # (B, K, 2)
+    vis = torch.tensor(np.stack([h.visibility for h in hyps]), dtype=torch.float32, device=dev)  # (B, K)
+    vis = torch.where(vis > 0.2, vis, torch.zeros_like(vis))
+    world = torch.tensor(np.stack([h.world for h in hyps]), dtype=torch.float32, device=dev)  # (B, K, 3)
+    has_world = bool(np.any(lm.world))
+    w3 = _kp_weights_3d().to(dev)[None] * (vis > 0.3).float()  # (B, K)
+
+    # sparse keypoint regressor + silhouette vertices: skin only what the energy looks at
+    W = body.kp_weights
+    _, top = W.abs().topk(cfg.kp_support, dim=1)
+    Wk = torch.zeros_like(W).scatter(1, top, W.gather(1, top))
+    Wk = Wk * (W.sum(1, keepdim=True) / Wk.sum(1, keepdim=True))
+    kp_vertices = torch.unique(top)
+    sil_vertices = _sil_subset(body, cfg.sil_vertices)
+    subset = torch.unique(torch.cat([kp_vertices, sil_vertices]))
+    pos = {int(v): i for i, v in enumerate(subset.tolist())}
+    Wsub = Wk[:, subset]  # (K, S')
+    sil_idx = torch.tensor([pos[int(v)] for v in sil_vertices.tolist()])
+
+    dist = None
+    if mask is not None:
+        d = _distance_outside(np.asarray(mask, np.float32)) / scale512  # pixels at 512
+        dist = torch.from_numpy(d)[None, None].to(dev)  # (1, 1, S, S)
+
+    # --- parameters ----------------------------------------------------------------------
+    fixed_age = torch.full((B, 1), cfg.age, device=dev)
+    phen_logit = torch.zeros(B, len(FIT_PHENOTYPES), device=dev, requires_grad=True)
+    bones = torch.zeros(B, len(FIT_BONES), 3, device=dev, requires_grad=True)
+    rot_delta = torch.zeros(B, 3, device=dev, requires_grad=True)
+    R0 = torch.tensor(np.stack([_yaw_rotation(initial_yaw(h)) for h in hyps]), dtype=torch.float32, device=dev)
+    trans = torch.zeros(B, 3, device=dev)
+    bone_ids = [body.bone_index[b] for b in FIT_BONES]
+
+    def phenotype() -> torch.Tensor:
+        p = torch.sigmoid(phen_logit)
+        cols = {k: p[:, i:i + 1] for i, k in enumerate(FIT_PHENOTYPES)}
+        cols["age"] = fixed_age
+        return torch.cat([cols[k] for k in PHENOTYPES], dim=1)  # (B, 6)
+
+    def pose_params() -> torch.Tensor:
+        import roma
+
+        P = torch.eye(4, device=dev).repeat(B, len(body.bone_labels), 1, 1)  # (B, J, 4, 4)
+        Rb = roma.rotvec_to_rotmat(bones.reshape(-1, 3)).reshape(B, len(FIT_BONES), 3, 3)
+        P = P.clone()
+        P[:, bone_ids, :3, :3] = Rb
+        return P
+
+    def rotation() -> torch.Tensor:
+        import roma
+
+        return roma.rotvec_to_rotmat(rot_delta) @ R0  # (B, 3, 3)
+
+    def run(t: torch.Tensor):
+        """-> keypoints (B, K, 3), silhouette vertices (B, n, 3), camera frame."""
+        m = body.model
+        ph = phenotype()
+        inputs = m.get_tensor_inputs(None, {k: ph[:, i] for i, k in enumerate(PHENOTYPES)}, None, None)
+        coeffs = m._get_phenotype_blendshape_coefficients(*inputs[1:])
+        rest = m.get_rest_model(coeffs)
+        transforms, _ = m.get_bone_transforms(pose_params(), rest["rest_bone_poses"])
+        v = body._skin(rest["rest_vertices"].expand(B, -1, -1), transforms, subset)  # (B, S', 3)
+        R = rotation()
+        v = v @ R.transpose(1, 2) + t[:, None]
+        kps = torch.einsum("ks,bsd->bkd", Wsub, v)  # (B, K, 3)
+        return kps, v[:, sil_idx]
+
+    # --- initial translation: pelvis back-projected at the nominal distance ----------------
+    with torch.no_grad():
+        kps0, _ = run(torch.zeros(B, 3, device=dev))
+        hip = [_K["left_hip"], _K["right_hip"]]
+        sh = [_K["left_shoulder"], _K["right_shoulder"]]
+        pel_model = kps0[:, hip].mean(1)  # (B, 3)
+        pel_uv = uv[:, hip].mean(1)
+        # distance from the torso's apparent length (shoulders to hips) vs the model's
+        torso_m = (kps0[:, sh].mean(1) - pel_model)[:, :2].norm(dim=-1)
+        torso_uv = (uv[:, sh].mean(1) - pel_uv).norm(dim=-1).clamp(min=1e-3)
+        z = (camera.FOCAL * torso_m / torso_uv).clamp(1.5, 5.0)
+        target = torch.cat([pel_uv * z[:, None] / camera.FOCAL, z[:, None]], dim=1)
+        trans = (target - pel_model).clone()
+    trans.requires_grad_(True)
+
+    wpose = torch.tensor([_BONE_PRIOR.get(b, 1.0) for b in FIT_BONES], device=dev)
+    i_lowarm = [FIT_BONES.index("lowerarm01.L"), FIT_BONES.index("lowerarm01.R")]
+    i_lowleg = [FIT_BONES.index("lowerleg01.L"), FIT_BONES.index("lowerleg01.R")]
+
+    def energies(stage: int) -> dict[str, torch.Tensor]:
+        kps, sv = run(trans)
+        proj = camera.project(kps)  # (B, K, 2)
+        r = (proj - uv).norm(dim=-1) * px / scale512  # (B, K) pixels at 512
+        if stage == 0:
+            sel = torch.zeros_like(vis)
+            sel[:, [_K[k] for k in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]] = 1.0
+            wv = vis * sel
+        else:
+            wv = vis
+        rho = cfg.sigma_px ** 2 * (torch.sqrt(1.0 + (r / cfg.sigma_px) ** 2) - 1.0)  # pseudo-Huber, px^2
+        e = {"kp2d": cfg.w_kp2d * (wv * rho).sum(1) / wv.sum(1).clamp(min=1e-6) / 100.0}
+        if has_world and stage > 0:
+            hip_i = [_K["left_hip"], _K["right_hip"]]
+            a = kps - kps[:, hip_i].mean(1, keepdim=True)
+            b = world - world[:, hip_i].mean(1, keepdim=True)
+            with torch.no_grad():  # similarity alignment of the landmarks onto the body
+                wa = w3[..., None]
+                H = (b * wa).transpose(1, 2) @ (a * wa)  # (B, 3, 3)
+                U, _, Vt = torch.linalg.svd(H)
+                d = torch.sign(torch.linalg.det(U @ Vt))
+                D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], 1))
+                Ra = (U @ D @ Vt).transpose(1, 2)  # rotates b onto a
+                bb = b @ Ra.transpose(1, 2)
+                s = (w3 * (bb * a).sum(-1)).sum(1) / (w3 * (bb * bb).sum(-1)).sum(1).clamp(min=1e-9)
+                bb = bb * s[:, None, None]
+            e["kp3d"] = cfg.w_kp3d * (w3 * ((a - bb) ** 2).sum(-1)).sum(1) / w3.sum(1).clamp(min=1e-6) * 100.0
+        if dist is not None and stage == 2:
+            q = camera.project(sv)  # (B, n, 2)
+            dd = F.grid_sample(dist.expand(B, -1, -1, -1), q[:, :, None, :], align_corners=False,
+                               padding_mode="border")[:, 0, :, 0]  # (B, n) px at 512
+            e["sil"] = cfg.w_sil * (dd ** 2).mean(1) / 100.0
+        if stage > 0:
+            e["pose"] = cfg.w_pose * (wpose[None, :, None] * bones ** 2).sum((1, 2))
+            hinge = F.relu(bones[:, i_lowarm, 0]) ** 2 + F.relu(-bones[:, i_lowleg, 0]) ** 2
+            e["hinge"] = cfg.w_hinge * hinge.sum(1) * 10.0
+            e["shape"] = cfg.w_shape * (torch.sigmoid(phen_logit) - 0.5).pow(2).sum(1) * 10.0
+        up = rotation()[:, :, 2]  # Anny +Z (up) in the camera frame; upright is -y
+        e["upright"] = cfg.w_upright * (1.0 + up[:, 1]) * 10.0
+        return e
+
+    stages = [([rot_delta, trans], cfg.steps[0]), ([rot_delta, trans, bones, phen_logit], cfg.steps[1]),
+              ([rot_delta, trans, bones, phen_logit], cfg.steps[2] if dist is not None else 0)]
+    total_steps = sum(n for _, n in stages)
+    done = 0
+    for si, (ps, n) in enumerate(stages):
+        if n == 0:
+            continue
+        opt = torch.optim.Adam(ps, lr=cfg.lr if si else 2 * cfg.lr)
+        for _ in range(n):
+            opt.zero_grad()
+            e = energies(si)
+            sum(e.values()).sum().backward()
+            opt.step()
+            done += 1
+            if progress is not None and done % 20 == 0:
+                progress("fit", done, total_steps)
+
+    # --- pick the hypothesis ---------------------------------------------------------------
+    with torch.no_grad():
+        e = energies(2 if dist is not None else 1)
+        tot = sum(e.values())  # (B,)
+        kps, _ = run(trans)
+        r = ((camera.project(kps) - uv).norm(dim=-1) * px)  # (B, K) crop pixels
+    best = int(torch.argmin(tot))
+    R = rotation()[best].detach().double().cpu().numpy()
+    facing_dir = R @ np.array([0.0, -1.0, 0.0])  # Anny faces -Y; camera looks down +z
+    facing = "camera" if facing_dir[2] < 0 else "away"
+    ph = phenotype()[best].detach().cpu().numpy()
+    rv = bones[best].detach().cpu().numpy()
+    params = BodyParams(phenotype={k: float(ph[i]) for i, k in enumerate(PHENOTYPES)},
+                        bone_rotvecs={b: [float(x) for x in rv[i]] for i, b in enumerate(FIT_BONES)},
+                        rotation=R, translation=trans[best].detach().double().cpu().numpy())
+    vb = vis[best].cpu().numpy()
+    rb = r[best].cpu().numpy()
+    residuals = {KEYPOINTS[k]: round(float(rb[k]), 2) for k in range(len(KEYPOINTS)) if vb[k] > 0.5}
+    mean_r = float(np.mean(list(residuals.values()))) if residuals else float("inf")
+    converged = bool(mean_r <= cfg.converged_px * scale512)
+    hyp_info = [{"labels_swapped": bool(i == 1), "total": round(float(tot[i]), 5),
+                 **{k: round(float(v[i]), 5) for k, v in e.items()}} for i in range(B)]
+    return FitResult(params=params, energies={**{k: float(v[best]) for k, v in e.items()}, "total": float(tot[best])},
+                     residuals_px=residuals, mean_residual_px=mean_r, converged=converged, facing=facing,
+                     labels_swapped=bool(best == 1), hypotheses=hyp_info, seconds=time.perf_counter() - t_start)

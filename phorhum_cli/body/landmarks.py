@@ -1,0 +1,91 @@
+"""MediaPipe Pose landmarks of the person in a crop: what the body fit is fitted to.
+
+MediaPipe's landmark model was trained on real photos, which is why the body comes from it and
+not from phorhum's own network. It runs on the square crop that ``phorhum_cli.detect`` frames
+like the training renders, so the crop's pixels are phorhum's camera: NDC u = 2 x / S - 1.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import NoPersonError
+from .model import KEYPOINTS
+
+# BlazePose index of each of Anny's regressor keypoints (-1: BlazePose has none).
+_BLAZE = {"nose": 0, "left_eye": 2, "right_eye": 5, "left_ear": 7, "right_ear": 8,
+          "left_shoulder": 11, "right_shoulder": 12, "left_elbow": 13, "right_elbow": 14,
+          "left_wrist": 15, "right_wrist": 16, "left_hip": 23, "right_hip": 24, "left_knee": 25,
+          "right_knee": 26, "left_ankle": 27, "right_ankle": 28, "left_big_toe": 31,
+          "right_big_toe": 32, "left_small_toe": -1, "right_small_toe": -1, "left_heel": 29,
+          "right_heel": 30}
+BLAZE_OF_KEYPOINT = np.array([_BLAZE[k] for k in KEYPOINTS])
+"""(K,) BlazePose landmark index of each Anny keypoint, -1 where there is none."""
+
+MIN_VISIBLE = 6
+"""Fewer confidently seen keypoints than this and the photo cannot be fitted."""
+
+
+@dataclass
+class Landmarks:
+    """MediaPipe Pose landmarks mapped onto Anny's keypoints (order of ``model.KEYPOINTS``)."""
+
+    ndc: np.ndarray
+    """(K, 2) float: keypoint positions in the crop's NDC (phorhum's camera)."""
+    visibility: np.ndarray
+    """(K,) float in [0, 1]; 0 for keypoints BlazePose does not have."""
+    world: np.ndarray
+    """(K, 3) float: MediaPipe's world landmarks (metres, hip-centred, x right, y down, z away
+    from the camera), zeros where missing."""
+    mask: np.ndarray | None
+    """(S, S) float32 in [0, 1]: MediaPipe's person segmentation of the crop, or None."""
+    size: int
+    """S, the crop's side in pixels."""
+
+    def swapped(self) -> "Landmarks":
+        """The same landmarks with every left/right label exchanged (a back-view hypothesis)."""
+        perm = [KEYPOINTS.index(_swap_name(k)) for k in KEYPOINTS]
+        return Landmarks(self.ndc[perm], self.visibility[perm], self.world[perm], self.mask, self.size)
+
+    def pixels(self) -> np.ndarray:
+        """(K, 2) positions in crop pixels."""
+        return (self.ndc + 1.0) * 0.5 * self.size
+
+
+def _swap_name(k: str) -> str:
+    return k.replace("left", "@").replace("right", "left").replace("@", "right")
+
+
+def detect_landmarks(crop_rgb: np.ndarray, name: str = "image") -> Landmarks:
+    """Run MediaPipe Pose (full model, static image) on a square crop (S, S, 3) uint8.
+
+    Raises NoPersonError when Pose finds nobody or too few keypoints to fit a body.
+    """
+    from ..detect.people import _mp, _quiet_native_stderr
+
+    S = int(crop_rgb.shape[0])
+    mp = _mp()
+    with _quiet_native_stderr(), mp.solutions.pose.Pose(
+            static_image_mode=True, enable_segmentation=True, model_complexity=1,
+            min_detection_confidence=0.5) as pose:
+        res = pose.process(np.ascontiguousarray(crop_rgb))
+    if res.pose_landmarks is None:
+        raise NoPersonError(f"{name}: MediaPipe Pose found no body landmarks; pass a photo with one clearly "
+                            "visible, mostly upright person")
+    lm = np.array([[p.x, p.y, p.visibility] for p in res.pose_landmarks.landmark], np.float64)  # (33, 3)
+    wl = (np.array([[p.x, p.y, p.z] for p in res.pose_world_landmarks.landmark], np.float64)
+          if res.pose_world_landmarks is not None else np.zeros((33, 3)))
+    have = BLAZE_OF_KEYPOINT >= 0
+    idx = np.where(have, BLAZE_OF_KEYPOINT, 0)
+    ndc = np.where(have[:, None], lm[idx, :2] * 2.0 - 1.0, 0.0)
+    vis = np.where(have, lm[idx, 2], 0.0)
+    # landmarks MediaPipe extrapolates outside the crop are guesses: trust them less
+    outside = np.any(np.abs(ndc) > 1.0, axis=1)
+    vis = np.where(outside, vis * 0.3, vis)
+    world = np.where(have[:, None], wl[idx], 0.0)
+    if int((vis > 0.5).sum()) < MIN_VISIBLE:
+        raise NoPersonError(f"{name}: only {int((vis > 0.5).sum())} body landmarks are clearly visible "
+                            f"(need {MIN_VISIBLE}); pass a photo that shows more of the person")
+    mask = None if res.segmentation_mask is None else np.asarray(res.segmentation_mask, np.float32)
+    return Landmarks(ndc=ndc, visibility=vis, world=world, mask=mask, size=S)

@@ -1,0 +1,173 @@
+"""The Anny body, posed and placed in phorhum's camera frame, differentiable in torch.
+
+One wrapper over ``anny.Anny`` for everything in phorhum that needs a body: the fitter, the
+synth body record, metrics. Anny's default pose convention (``local-ref``) rotates each bone in
+world-aligned axes about its head; the rest pose is an A-pose, Z up, +X the person's left, face
+toward -Y. A body is placed in the camera frame rigidly: ``x_cam = R @ x_anny + t`` (the same
+convention as ``synth.scene.Placement``).
+
+Skinning: Anny's own forward skins with Warp kernels whose backward pass is slow on the CPU
+(~0.1 s per call here); the fitter calls the body hundreds of times, so this module takes
+Anny's rest model and forward kinematics (cheap, differentiable) and applies the linear blend
+skinning itself in torch, with Anny's own 9-influence weights. ``test_model`` checks it against
+``anny.Anny.forward`` to 1e-5 m.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+log = logging.getLogger(__name__)
+
+ANNY_TO_CAMERA = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+"""Anny body frame (Z up, facing -Y) -> camera frame (y down): facing the camera, the person's
+left hand on the image's right (same matrix as ``synth.scene.ANNY_TO_CAMERA``)."""
+
+PHENOTYPES: tuple[str, ...] = ("gender", "age", "muscle", "weight", "height", "proportions")
+"""Anny's phenotype labels, each in [0, 1]."""
+
+KEYPOINTS: tuple[str, ...] = (
+    "nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
+    "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
+    "right_knee", "left_ankle", "right_ankle", "left_big_toe", "right_big_toe", "left_small_toe",
+    "right_small_toe", "left_heel", "right_heel")
+"""Keypoints of Anny's own regressor (``anny.keypoints.KeypointsRegressor.coco``): COCO-17 plus
+COCO-WholeBody's six foot points (heels and toes, BlazePose 29-32)."""
+
+_lock = threading.Lock()
+_cache: dict[str, "AnnyBody"] = {}
+
+
+@dataclass
+class BodyOutput:
+    """A posed, placed body (batch B)."""
+
+    vertices: torch.Tensor
+    """(B, V, 3) camera frame, metres."""
+    keypoints: torch.Tensor
+    """(B, K, 3) camera frame, in the order of KEYPOINTS."""
+    joints: torch.Tensor
+    """(B, J, 3) bone heads in the camera frame (Anny's bone order)."""
+
+
+class AnnyBody:
+    """Anny with its keypoint regressor, callable with plain tensors.
+
+    Build it through :func:`get_body` (one per process: Anny's construction takes ~1 s once its
+    cache exists, ~3 min the first time on a machine).
+    """
+
+    def __init__(self, device: str | torch.device = "cpu") -> None:
+        os.environ.setdefault("ANNY_CACHE_DIR", os.path.expanduser("~/.cache/anny"))
+        import warp
+
+        warp.config.quiet = True  # anny initialises warp; keep its banner off stdout
+        import anny
+        from anny.keypoints import KeypointsRegressor
+
+        self.device = torch.device(device)
+        self.model = anny.Anny().to(dtype=torch.float32, device=self.device)
+        self.bone_labels: list[str] = list(self.model.bone_labels)
+        self.bone_index = {n: i for i, n in enumerate(self.bone_labels)}
+        self.faces = self.model.faces.cpu().numpy().astype(np.int64)
+        if tuple(self.model.phenotype_labels) != PHENOTYPES:
+            raise RuntimeError(f"Anny's phenotype labels changed: {self.model.phenotype_labels}")
+        reg = KeypointsRegressor.coco(self.model)
+        if tuple(reg.labels) != KEYPOINTS:
+            raise RuntimeError(f"Anny's keypoint labels changed: {reg.labels}")
+        self.kp_weights = reg.regression_weights.to(self.device, torch.float32)  # (K, V) dense
+        self.lbs_weights = self.model.vertex_bone_weights.to(self.device, torch.float32)  # (V, 9)
+        self.lbs_indices = self.model.vertex_bone_indices.to(self.device).long()  # (V, 9)
+        self.n_vertices = int(self.lbs_weights.shape[0])
+
+    # ------------------------------------------------------------------ building blocks
+    def phenotype_tensor(self, phenotype: dict | torch.Tensor, batch: int = 1) -> torch.Tensor:
+        """(B, 6) phenotype values from a dict of floats/(B,) tensors or a (B, 6) tensor."""
+        if isinstance(phenotype, torch.Tensor):
+            return phenotype.to(self.device, torch.float32).reshape(-1, len(PHENOTYPES))
+        cols = []
+        for k in PHENOTYPES:
+            v = phenotype.get(k, 0.5)
+            v = v if isinstance(v, torch.Tensor) else torch.tensor(float(v))
+            cols.append(v.to(self.device, torch.float32).reshape(-1).expand(batch))
+        return torch.stack(cols, dim=1)  # (B, 6)
+
+    def pose_matrices(self, rotvecs: dict[str, torch.Tensor | np.ndarray | list], batch: int = 1) -> torch.Tensor:
+        """Anny pose parameters (B, bones, 4, 4) from per-bone rotation vectors (radians,
+        world-aligned axes of the body frame); bones not named stay at rest."""
+        import roma
+
+        P = torch.eye(4, device=self.device).repeat(batch, len(self.bone_labels), 1, 1)  # (B, J, 4, 4)
+        for name, rv in rotvecs.items():
+            if name not in self.bone_index:
+                raise KeyError(f"Anny has no bone {name!r}")
+            r = rv if isinstance(rv, torch.Tensor) else torch.tensor(np.asarray(rv, np.float32))
+            r = r.to(self.device, torch.float32).reshape(-1, 3).expand(batch, 3)
+            P[:, self.bone_index[name], :3, :3] = roma.rotvec_to_rotmat(r)
+        return P
+
+    def forward(self, phenotype: torch.Tensor, pose: torch.Tensor, rotation: torch.Tensor,
+                translation: torch.Tensor, vertex_subset: torch.Tensor | None = None) -> BodyOutput:
+        """Posed body in the camera frame.
+
+        phenotype (B, 6) in [0, 1]; pose (B, J, 4, 4) Anny pose parameters; rotation (B, 3, 3)
+        and translation (B, 3): x_cam = R @ x_anny + t. ``vertex_subset`` (S,) long: skin only
+        these vertices (``vertices`` is then (B, S, 3)); keypoints always use all they need.
+        """
+        m = self.model
+        ph = {k: phenotype[:, i] for i, k in enumerate(PHENOTYPES)}
+        inputs = m.get_tensor_inputs(None, ph, None, None)
+        coeffs = m._get_phenotype_blendshape_coefficients(*inputs[1:])  # (B, N) blendshape weights
+        rest = m.get_rest_model(coeffs)
+        transforms, bone_poses = m.get_bone_transforms(pose, rest["rest_bone_poses"])  # (B, J, 4, 4) each
+        rest_v = rest["rest_vertices"].expand(pose.shape[0], -1, -1)  # (B, V, 3)
+        verts = self._skin(rest_v, transforms, None)  # (B, V, 3) anny frame
+        kps = torch.einsum("kv,bvd->bkd", self.kp_weights, verts)  # (B, K, 3)
+        if vertex_subset is not None:
+            verts = verts[:, vertex_subset]
+        joints = bone_poses[:, :, :3, 3]  # (B, J, 3)
+        R, t = rotation, translation[:, None, :]
+
+        def place(x: torch.Tensor) -> torch.Tensor:
+            return x @ R.transpose(1, 2) + t
+
+        return BodyOutput(vertices=place(verts), keypoints=place(kps), joints=place(joints))
+
+    def _skin(self, rest_v: torch.Tensor, transforms: torch.Tensor, subset: torch.Tensor | None) -> torch.Tensor:
+        """Linear blend skinning: rest (B, V, 3), bone transforms (B, J, 4, 4) -> (B, V, 3)."""
+        w, idx = self.lbs_weights, self.lbs_indices
+        if subset is not None:
+            w, idx, rest_v = w[subset], idx[subset], rest_v[:, subset]
+        T = transforms[:, idx]  # (B, V, 9, 4, 4)
+        Tw = (w[None, :, :, None, None] * T).sum(2)  # (B, V, 4, 4)
+        return (Tw[..., :3, :3] @ rest_v[..., None])[..., 0] + Tw[..., :3, 3]
+
+    def mesh(self, params) -> np.ndarray:
+        """Camera-frame vertices (V, 3) float64 of a :class:`~phorhum_cli.body.params.BodyParams`."""
+        with torch.no_grad():
+            out = self.forward(self.phenotype_tensor(params.phenotype), self.pose_matrices(params.bone_rotvecs),
+                               torch.as_tensor(params.rotation, dtype=torch.float32)[None],
+                               torch.as_tensor(params.translation, dtype=torch.float32)[None])
+        return out.vertices[0].double().cpu().numpy()
+
+    def keypoints(self, params) -> np.ndarray:
+        """Camera-frame keypoints (K, 3) float64 of a BodyParams, in the order of KEYPOINTS."""
+        with torch.no_grad():
+            out = self.forward(self.phenotype_tensor(params.phenotype), self.pose_matrices(params.bone_rotvecs),
+                               torch.as_tensor(params.rotation, dtype=torch.float32)[None],
+                               torch.as_tensor(params.translation, dtype=torch.float32)[None])
+        return out.keypoints[0].double().cpu().numpy()
+
+
+def get_body(device: str | torch.device = "cpu") -> AnnyBody:
+    """The process's AnnyBody for ``device`` (built once)."""
+    key = str(torch.device(device))
+    with _lock:
+        if key not in _cache:
+            _cache[key] = AnnyBody(device)
+        return _cache[key]

@@ -1,0 +1,177 @@
+"""``phorhum fit`` in the core: photo -> crop -> landmarks -> fitted body -> result files.
+
+Writes, per image, ``DIR/<stem>/``: ``body.json`` (``phorhum-body/1`` with the fit's
+diagnostics), ``body.glb`` (the posed Anny mesh, Y-up standing on y = 0 like reconstruct's
+meshes) and ``body_overlay.png`` (the crop with the fitted silhouette and keypoints). When
+``DIR/<stem>/`` already holds a reconstruction of the same photo (``result.json``), the body
+files are added to it and ``body.glb`` uses that result's upright transform, so body and
+reconstruction overlay exactly.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import OutputError
+from .fit import FitConfig, FitResult, fit_body
+from .landmarks import Landmarks, detect_landmarks
+from .model import KEYPOINTS, AnnyBody, get_body
+
+log = logging.getLogger(__name__)
+
+BODY_FILES = ("body.json", "body.glb", "body_overlay.png")
+
+
+@dataclass
+class PhotoFit:
+    """A body fitted to one photo."""
+
+    fit: FitResult
+    landmarks: Landmarks
+    crop: np.ndarray
+    """(S, S, 3) uint8: the training-framed crop the body lives in."""
+    crop_info: dict
+    """Box and transform of the crop in the photo (as in ``phorhum detect``)."""
+    seconds: dict
+    """Wall time of landmarks and fit."""
+
+
+def fit_crop(body: AnnyBody, crop_rgb: np.ndarray, mask: np.ndarray | None = None, name: str = "image",
+             cfg: FitConfig = FitConfig(), progress=None) -> tuple[FitResult, Landmarks, float]:
+    """Fit a body to a training-framed square crop; returns (fit, landmarks, landmark seconds)."""
+    t0 = time.perf_counter()
+    lm = detect_landmarks(crop_rgb, name)
+    t_lm = time.perf_counter() - t0
+    if mask is None:
+        mask = lm.mask
+    return fit_body(body, lm, mask, cfg, progress), lm, t_lm
+
+
+def fit_photo(image_rgb: np.ndarray, name: str = "image", device="cpu", cfg: FitConfig = FitConfig(),
+              progress=None) -> PhotoFit:
+    """Detect the person in a photo, crop it like ``reconstruct`` does and fit the body."""
+    from ..detect import crop_person
+
+    t0 = time.perf_counter()
+    res = crop_person(image_rgb, name=name, size=512)
+    t_det = time.perf_counter() - t0
+    body = get_body(device)
+    fit, lm, t_lm = fit_crop(body, res.crop, res.mask, name, cfg, progress)
+    info = {"box": [float(v) for v in res.box], "transform": res.transform}
+    return PhotoFit(fit=fit, landmarks=lm, crop=res.crop, crop_info=info,
+                    seconds={"detect": t_det, "landmarks": t_lm, "fit": fit.seconds})
+
+
+def body_record(pf: PhotoFit, image: str) -> dict:
+    """The ``body.json`` record: the body's parameters and the fit's diagnostics."""
+    f = pf.fit
+    rec = f.params.to_json()
+    rec.update({
+        "image": image, "crop": pf.crop_info, "fitted_bones": list(f.params.bone_rotvecs),
+        "energies": {k: round(v, 6) for k, v in f.energies.items()},
+        "keypoint_residuals_px": f.residuals_px, "mean_keypoint_residual_px": round(f.mean_residual_px, 3),
+        "converged": f.converged, "facing": f.facing, "labels_swapped": f.labels_swapped,
+        "hypotheses": f.hypotheses,
+        "fit_seconds": {k: round(v, 3) for k, v in pf.seconds.items()},
+        "note": "residuals are in pixels of the 512x512 crop; energies as minimised (weighted)",
+    })
+    return rec
+
+
+def overlay_image(body: AnnyBody, pf: PhotoFit) -> np.ndarray:
+    """(S, S, 3) uint8: the crop with the fitted body's silhouette (blue, outlined), MediaPipe's
+    landmarks (green) and the body's keypoints (red) drawn over it."""
+    import cv2
+
+    from .. import camera
+
+    S = pf.crop.shape[0]
+    v = body.mesh(pf.fit.params)
+    uv = (camera.project_np(v) + 1.0) * 0.5 * S
+    tris = np.round(uv[body.faces] * 4).astype(np.int32)  # (F, 3, 2), 2 fractional bits
+    sil = np.zeros((S, S), np.uint8)
+    cv2.fillPoly(sil, list(tris), 255, lineType=cv2.LINE_8, shift=2)
+    out = pf.crop.astype(np.float32)
+    a = (sil > 0)[..., None] * 0.45
+    out = out * (1 - a) + np.array([60, 120, 255], np.float32) * a
+    out = out.astype(np.uint8)
+    contours, _ = cv2.findContours(sil, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(out, contours, -1, (30, 60, 200), 1, cv2.LINE_AA)
+    kp = camera.project_np(body.keypoints(pf.fit.params))
+    lm = pf.landmarks.swapped() if pf.fit.labels_swapped else pf.landmarks
+    r = max(2, S // 170)
+    for k in range(len(KEYPOINTS)):
+        if lm.visibility[k] > 0.5:
+            p = tuple(int(x) for x in (lm.ndc[k] + 1) * 0.5 * S)
+            q = tuple(int(x) for x in (kp[k] + 1) * 0.5 * S)
+            cv2.line(out, p, q, (255, 255, 0), 1, cv2.LINE_AA)
+            cv2.circle(out, p, r, (0, 200, 0), -1, cv2.LINE_AA)
+            cv2.circle(out, q, r, (230, 0, 0), -1, cv2.LINE_AA)
+    return out
+
+
+def write_body_files(folder: Path, body: AnnyBody, pf: PhotoFit, image: str, offset: np.ndarray | None) -> None:
+    """Write the three body files into ``folder`` (which exists)."""
+    from ..io.images import save_png
+    from ..io.meshes import camera_to_upright, write_mesh
+
+    v = body.mesh(pf.fit.params)
+    if offset is None:
+        up, offset = camera_to_upright(v)
+    else:
+        up = (v * np.array([1.0, -1.0, -1.0]) + np.asarray(offset)).astype(np.float32)
+    skin = np.tile(np.array([[0.80, 0.62, 0.52]]), (len(v), 1))
+    write_mesh(folder / "body.glb", up, body.faces, skin)
+    save_png(folder / "body_overlay.png", overlay_image(body, pf))
+    rec = body_record(pf, image)
+    rec["upright_offset"] = [float(x) for x in offset]
+    rec["upright_note"] = "body.glb is Y-up: upright = diag(1,-1,-1) @ camera + upright_offset"
+    _write_json(folder / "body.json", rec)
+
+
+def _write_json(path: Path, rec: dict) -> None:
+    from ..io.atomic import mkstemp
+
+    fd, tmp = mkstemp(prefix=f".{path.stem}.", suffix=".json", dir=path.parent)
+    with os.fdopen(fd, "w") as fh:
+        json.dump(rec, fh, indent=1)
+    os.replace(tmp, path)
+
+
+def save_fit(out_root: Path, stem: str, body: AnnyBody, pf: PhotoFit, image: str, overwrite: bool = False) -> Path:
+    """Write the fit into ``out_root/<stem>/`` (see the module docstring); return the folder."""
+    from ..io.atomic import staged_dir
+
+    target = Path(out_root) / stem
+    result_json = target / "result.json"
+    if target.is_dir() and result_json.exists():
+        if (target / "body.json").exists() and not overwrite:
+            raise OutputError(f"{target / 'body.json'} already exists; pass --overwrite to replace it")
+        try:
+            offset = np.asarray(json.loads(result_json.read_text())["upright_offset"], float).reshape(3)
+        except (ValueError, KeyError, TypeError):
+            offset = None
+        # stage the three files in a hidden folder inside the result, then move them in
+        import shutil
+
+        from ..io.atomic import mkdtemp
+
+        tmp = Path(mkdtemp(prefix=".body.", dir=target))
+        try:
+            write_body_files(tmp, body, pf, image, offset)
+            for name in BODY_FILES:
+                os.replace(tmp / name, target / name)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return target
+    if target.exists() and not overwrite:
+        raise OutputError(f"{target} already exists; pass --overwrite to replace it or choose another --out")
+    with staged_dir(target) as tmp:
+        write_body_files(tmp, body, pf, image, None)
+    return target
