@@ -22,8 +22,8 @@ def check(cond: bool, msg: str) -> None:
 _check = check
 
 
-FEATURE_INTERPS = ("bilinear", "bicubic")
-"""Modes of ``ModelConfig.feature_interp`` (``torch.nn.functional.grid_sample`` modes)."""
+FEATURE_INTERPS = ("bilinear", "bicubic", "bspline")
+"""Modes of ``ModelConfig.feature_interp`` (see :mod:`phorhum_cli.model.sampling`)."""
 
 
 @dataclass(frozen=True)

@@ -3,8 +3,9 @@
 Each example's image goes through the same path as a photo's crop (MediaPipe landmarks and
 segmentation on the 512² crop, then the fit); the result is compared with ``meta["body"]``:
 MPJPE and PA-MPJPE of Anny's 23 keypoints (mm), volume IoU of the fitted body against the
-true one (as placed, and with centroids aligned: the distance of a person from a fixed-focal
-camera is ambiguous with their size), 2D keypoint error against the true projected keypoints
+true one (as placed; scaled about the camera centre to the true mean depth, the one thing a
+single photo cannot tell: a person twice as tall twice as far looks the same; and after a
+similarity alignment of corresponding vertices, like PA-MPJPE), 2D keypoint error against the true projected keypoints
 (pixels of the 512² crop), and whether the facing was right; split by view (front / side /
 back, from the true facing).
 """
@@ -50,7 +51,8 @@ def evaluate_example(body: AnnyBody, ex: dict, cfg: FitConfig = FitConfig(), iou
     ff = fit.params.rotation @ np.array([0.0, -1.0, 0.0])
     row.update(failed=False,
                mpjpe_mm=1000 * M.mpjpe(kf, kt), pa_mpjpe_mm=1000 * M.pa_mpjpe(kf, kt),
-               iou=M.body_iou(vf, vt, body.faces, iou_points), iou_aligned=M.body_iou(vf, vt, body.faces, iou_points, align=True),
+               iou=M.body_iou(vf, vt, body.faces, iou_points), iou_depth=M.body_iou(vf, vt, body.faces, iou_points, align="depth"),
+               iou_pa=M.body_iou(vf, vt, body.faces, iou_points, align="procrustes"),
                kp2d_px=M.keypoint_error_px(kf, kt, CROP), depth_err_m=float(abs(vf.mean(0)[2] - vt.mean(0)[2])),
                facing_ok=bool(float(ft[[0, 2]] @ ff[[0, 2]]) > 0), converged=fit.converged,
                labels_swapped=fit.labels_swapped)
@@ -59,7 +61,7 @@ def evaluate_example(body: AnnyBody, ex: dict, cfg: FitConfig = FitConfig(), iou
 
 def summarise(rows: list[dict]) -> dict[str, dict]:
     """Mean of every metric per view class and over all ('all'); counts and failures."""
-    keys = ("mpjpe_mm", "pa_mpjpe_mm", "iou", "iou_aligned", "kp2d_px", "depth_err_m", "seconds")
+    keys = ("mpjpe_mm", "pa_mpjpe_mm", "iou", "iou_depth", "iou_pa", "kp2d_px", "depth_err_m", "seconds")
     out = {}
     for cls in ("front", "side", "back", "all"):
         sel = [r for r in rows if cls == "all" or r["view"] == cls]

@@ -63,7 +63,11 @@ class FitConfig:
     w_kp2d: float = 1.0
     w_kp3d: float = 0.3
     """Weight of the world-landmark term."""
+    w_kp3d_legs: float = 0.2
+    """Relative weight of knees, ankles and feet in it (arms 1, shoulders and hips 0.5, face 0.2)."""
     w_sil: float = 0.5
+    sil_sigma_px: float = 15.0
+    """Scale (px at 512) beyond which a vertex outside the mask stops pulling harder."""
     w_pose: float = 0.02
     w_hinge: float = 1.0
     w_upright: float = 0.5
@@ -97,8 +101,11 @@ class FitResult:
     seconds: float = 0.0
 
 
-def _kp_weights_3d() -> torch.Tensor:
+def _kp_weights_3d(legs: float) -> torch.Tensor:
     w = np.full(len(KEYPOINTS), 0.2)
+    for k in KEYPOINTS:
+        if any(p in k for p in ("knee", "ankle", "toe", "heel")):
+            w[_K[k]] = legs
     for k in ("left_elbow", "right_elbow", "left_wrist", "right_wrist"):
         w[_K[k]] = 1.0
     for k in ("left_shoulder", "right_shoulder", "left_hip", "right_hip"):
@@ -153,7 +160,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     vis = torch.where(vis > 0.2, vis, torch.zeros_like(vis))
     world = torch.tensor(np.stack([h.world for h in hyps]), dtype=torch.float32, device=dev)  # (B, K, 3)
     has_world = bool(np.any(lm.world))
-    w3 = _kp_weights_3d().to(dev)[None] * (vis > 0.3).float()  # (B, K)
+    w3 = _kp_weights_3d(cfg.w_kp3d_legs).to(dev)[None] * (vis > 0.3).float()  # (B, K)
 
     # sparse keypoint regressor + silhouette vertices: skin only what the energy looks at
     W = body.kp_weights
@@ -265,7 +272,9 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             q = camera.project(sv)  # (B, n, 2)
             dd = F.grid_sample(dist.expand(B, -1, -1, -1), q[:, :, None, :], align_corners=False,
                                padding_mode="border")[:, 0, :, 0]  # (B, n) px at 512
-            e["sil"] = cfg.w_sil * (dd ** 2).mean(1) / 100.0
+            # Geman-McClure: a vertex a little outside is pulled in; a limb the mask misses
+            # altogether (dark trousers on a dark background) must not fold the body to fit it
+            e["sil"] = cfg.w_sil * (dd ** 2 / (dd ** 2 + cfg.sil_sigma_px ** 2)).mean(1)
         if stage > 0:
             e["pose"] = cfg.w_pose * (wpose[None, :, None] * bones ** 2).sum((1, 2))
             hinge = F.relu(bones[:, i_lowarm, 0]) ** 2 + F.relu(-bones[:, i_lowleg, 0]) ** 2

@@ -62,11 +62,12 @@ def detect_landmarks(crop_rgb: np.ndarray, name: str = "image") -> Landmarks:
 
     Raises NoPersonError when Pose finds nobody or too few keypoints to fit a body.
     """
-    from ..detect.people import _mp, _quiet_native_stderr
+    from ..detect.people import _mp
+    from ..io.native import quiet_native_stderr
 
     S = int(crop_rgb.shape[0])
     mp = _mp()
-    with _quiet_native_stderr(), mp.solutions.pose.Pose(
+    with quiet_native_stderr(), mp.solutions.pose.Pose(
             static_image_mode=True, enable_segmentation=True, model_complexity=1,
             min_detection_confidence=0.5) as pose:
         res = pose.process(np.ascontiguousarray(crop_rgb))

@@ -42,14 +42,27 @@ def keypoint_error_px(pred: np.ndarray, true: np.ndarray, size: int = 512) -> fl
     return float(np.linalg.norm(d, axis=1).mean())
 
 
+def depth_aligned(v_pred: np.ndarray, v_true: np.ndarray) -> np.ndarray:
+    """``v_pred`` scaled about the camera centre so its mean depth is that of ``v_true``.
+
+    Under a pinhole camera x -> s x changes nothing in the image: a person twice as tall twice
+    as far looks the same. This is the one ambiguity a single photo cannot resolve, so body
+    shape and pose are scored after removing it."""
+    return v_pred * (float(v_true[:, 2].mean()) / float(v_pred[:, 2].mean()))
+
+
 def body_iou(v_pred: np.ndarray, v_true: np.ndarray, faces: np.ndarray, n: int = 200_000,
-             align: bool = False, seed: int = 0) -> float:
+             align: str | bool = False, seed: int = 0) -> float:
     """Volume IoU of two bodies with the same faces, by winding numbers at ``n`` random points
-    in the union of their boxes; ``align`` first moves ``v_pred`` so the centroids agree."""
+    in the union of their boxes. ``align``: False (as placed), ``"depth"`` (or True: first
+    :func:`depth_aligned`) or ``"procrustes"`` (a similarity over corresponding vertices, as
+    PA-MPJPE does for joints)."""
     from ..geometry.meshquery import MeshQuery
 
-    if align:
-        v_pred = v_pred - v_pred.mean(0) + v_true.mean(0)
+    if align is True or align == "depth":
+        v_pred = depth_aligned(v_pred, v_true)
+    elif align == "procrustes":
+        v_pred = procrustes(v_pred, v_true)
     lo = np.minimum(v_pred.min(0), v_true.min(0)) - 0.02
     hi = np.maximum(v_pred.max(0), v_true.max(0)) + 0.02
     pts = np.random.default_rng(seed).uniform(lo, hi, (n, 3))

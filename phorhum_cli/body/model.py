@@ -64,14 +64,24 @@ class AnnyBody:
 
     def __init__(self, device: str | torch.device = "cpu") -> None:
         os.environ.setdefault("ANNY_CACHE_DIR", os.path.expanduser("~/.cache/anny"))
+        import contextlib
+        import io
+
         import warp
 
-        warp.config.quiet = True  # anny initialises warp; keep its banner off stdout
+        warp.config.quiet = True
         import anny
         from anny.keypoints import KeypointsRegressor
 
         self.device = torch.device(device)
-        self.model = anny.Anny().to(dtype=torch.float32, device=self.device)
+        # Anny calls wp.init() when it builds its skinning, which prints Warp's banner (and a
+        # "no CUDA driver" note) whatever warp.config.quiet says: keep it out of our output.
+        chatter = io.StringIO()
+        from ..io.native import quiet_native_stderr
+
+        with quiet_native_stderr(), contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
+            self.model = anny.Anny().to(dtype=torch.float32, device=self.device)
+        log.debug("anny: %s", chatter.getvalue().strip())
         self.bone_labels: list[str] = list(self.model.bone_labels)
         self.bone_index = {n: i for i, n in enumerate(self.bone_labels)}
         self.faces = self.model.faces.cpu().numpy().astype(np.int64)

@@ -19,11 +19,18 @@ def progress_callback() -> Iterator[ProgressFn]:
     progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                         TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=False)
     tasks: dict[str, int] = {}
+    started = [False]
 
     def cb(desc: str, done: int, total: int) -> None:
+        if not started[0]:  # shown from the first report on: an early error stays one line
+            progress.start()
+            started[0] = True
         if desc not in tasks:
             tasks[desc] = progress.add_task(desc, total=max(total, 1))
         progress.update(tasks[desc], completed=done, total=max(total, 1))
 
-    with progress:
+    try:
         yield cb
+    finally:
+        if started[0]:
+            progress.stop()

@@ -8,10 +8,11 @@ MediaPipe cannot be imported (it gives boxes only).
 from __future__ import annotations
 
 import logging
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from ..io.native import quiet_native_stderr as _quiet_native_stderr
 
 log = logging.getLogger(__name__)
 
@@ -43,29 +44,6 @@ class Person:
     method: str = "mediapipe-pose"
     """Which detector found the person."""
     extra: dict = field(default_factory=dict)
-
-
-@contextmanager
-def _quiet_native_stderr():
-    """Silence MediaPipe's native (absl/glog/TFLite) stderr chatter; Python errors still raise."""
-    import os
-    import sys
-
-    try:
-        fd = sys.stderr.fileno()
-    except (AttributeError, OSError, ValueError):  # captured stderr (pytest, CliRunner)
-        yield
-        return
-    sys.stderr.flush()
-    saved = os.dup(fd)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, fd)
-        yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
-        os.close(devnull)
 
 
 def _mp():

@@ -11,6 +11,7 @@ import torch.nn.functional as F
 from .. import camera
 from ..config import ModelConfig
 from .fields import ImplicitField
+from .sampling import sample_map
 from .shading import IlluminationHead, ShadingNet
 from .unet import UNet
 
@@ -48,13 +49,11 @@ class Phorhum(nn.Module):
     def sample_features(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
         """Pixel access b(G(I), pi(x)): points (B, N, 3) -> features (B, N, C).
 
-        ``cfg.feature_interp`` picks b: bilinear (the paper) or bicubic, whose derivative is
-        continuous across texel edges, so the SDF's gradient (the normals) is too.
+        ``cfg.feature_interp`` picks b (:mod:`.sampling`): bilinear (the paper) or a cubic,
+        whose derivative is continuous across texels, so the SDF's gradient (the normals) is too.
         """
         uv = camera.project(points)  # (B, N, 2)
-        f = F.grid_sample(enc.features, uv[:, :, None, :], mode=self.cfg.feature_interp,
-                          padding_mode="border", align_corners=False)  # (B, C, N, 1)
-        return f[..., 0].transpose(1, 2)  # (B, N, C)
+        return sample_map(enc.features, uv, self.cfg.feature_interp)  # (B, N, C)
 
     # ------------------------------------------------------------------------------ fields
     def query(self, enc: Encoding, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -100,7 +99,7 @@ def build_model(cfg: ModelConfig) -> Phorhum:
 
 
 def with_feature_interp(model: Phorhum, mode: str) -> Phorhum:
-    """``model`` itself, now sampling its features with ``mode`` ("bilinear" | "bicubic").
+    """``model`` itself, now sampling its features with ``mode`` (see ``FEATURE_INTERPS``).
 
     Both modes read the same feature map with the same parameters, so a checkpoint trained
     with one can be evaluated with the other. Raises ConfigError for an unknown mode.

@@ -70,13 +70,17 @@ def _detect(tmp, ck, person):
             "-o", str(tmp / "out")], tmp / "out"
 
 
+def _fit(tmp, ck, person):
+    return ["fit", str(EXAMPLES / "pifu_ryota.png"), "--device", "cpu", "-o", str(tmp / "out")], tmp / "out"
+
+
 COMMANDS = [
     pytest.param(_reconstruct, id="reconstruct"),
     pytest.param(_bake, id="bake"),
     pytest.param(_relight, id="relight"),
     pytest.param(_composite, id="composite"),
     pytest.param(_detect, id="detect"),
-    # pytest.param(_fit, id="fit"),  # `phorhum fit`: write _fit(tmp, ck, person) -> (argv, out folder)
+    pytest.param(_fit, id="fit"),
 ]
 
 

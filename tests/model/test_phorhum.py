@@ -92,14 +92,17 @@ def _texel_pair_jump(mode: str, u_offset: float) -> float:
     return float((g[1] - g[0]).norm())
 
 
-def test_bicubic_normals_are_continuous_across_a_feature_texel_edge():
-    bilinear_edge, bilinear_inside = _texel_pair_jump("bilinear", 0.0), _texel_pair_jump("bilinear", 0.5)
-    bicubic_edge, bicubic_inside = _texel_pair_jump("bicubic", 0.0), _texel_pair_jump("bicubic", 0.5)
-    # Measured: bilinear 6.0e-3 across the edge vs 2.4e-4 inside a texel (the curvature of the
-    # field over 0.1 mm); bicubic 2.6e-4 / 2.5e-4: the gradient does not jump.
-    assert bilinear_edge > 3e-3 and bilinear_edge > 10 * bilinear_inside
-    assert bicubic_edge < 4e-4 and bicubic_edge < 1.5 * bicubic_inside
-    assert bicubic_inside < 4e-4 and bilinear_inside < 4e-4
+def test_cubic_normals_are_continuous_across_a_feature_texel_edge():
+    jump = {mode: (_texel_pair_jump(mode, 0.0), _texel_pair_jump(mode, 0.5))
+            for mode in ("bilinear", "bicubic", "bspline")}
+    # Measured (edge, inside a texel): bilinear 4.5e-3 / 2.5e-4 (inside: the field's curvature
+    # over 0.1 mm); bicubic 2.9e-4 / 2.6e-4 and bspline 3.0e-4 / 2.5e-4: no jump.
+    edge, inside = jump["bilinear"]
+    assert edge > 3e-3 and edge > 10 * inside
+    for mode in ("bicubic", "bspline"):
+        edge, inside = jump[mode]
+        assert edge < 4e-4 and edge < 1.5 * inside, (mode, jump[mode])
+    assert all(inside < 4e-4 for _, inside in jump.values())
 
 
 def test_feature_interp_field_presets_and_validation():

@@ -1,0 +1,74 @@
+"""Body fit (`phorhum fit`): seconds per photo, and accuracy on generated people (truth known).
+
+    python benchmarks/fit.py [--data data/fitset] [--stride 1] [--json eval/fit/results.json]
+
+The accuracy set is a test split with one view per subject (held-out HDRIs, unseen subjects):
+
+    phorhum synth --out data/fitset --split test --count 60 --seed 3 --views-per-subject 1 --resolution 256
+
+Prints two Markdown tables (README "Body fit"): time per photo split into detection, landmarks
+and fit (median of 3 runs per photo; torch on 1 thread), and MPJPE / PA-MPJPE (mm), body IoU
+(as placed, depth-aligned, Procrustes-aligned), 2D keypoint error (px of the 512 crop), depth
+error and facing accuracy per view class.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+PHOTOS = ["examples/pifu_ryota.png", "examples/skimage_camera.png"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", type=Path, default=ROOT / "data" / "fitset")
+    ap.add_argument("--stride", type=int, default=1)
+    ap.add_argument("--json", type=Path, default=None, help="also write per-example rows and the summary")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+
+    from phorhum_cli.body.evaluate import evaluate_dataset, summarise
+    from phorhum_cli.body.model import get_body
+    from phorhum_cli.body.photo import fit_photo
+    from phorhum_cli.io.images import load_image
+
+    t0 = time.perf_counter()
+    body = get_body()
+    print(f"Anny load: {time.perf_counter() - t0:.2f} s\n")
+    print("| photo | detect s | landmarks s | fit s | total s | facing | keypoint residual px |")
+    print("|---|---|---|---|---|---|---|")
+    for p in PHOTOS:
+        img = load_image(ROOT / p)
+        runs = [fit_photo(img, p) for _ in range(3)]
+        med = {k: statistics.median(r.seconds[k] for r in runs) for k in runs[0].seconds}
+        f = runs[-1].fit
+        print(f"| {Path(p).name} | {med['detect']:.2f} | {med['landmarks']:.2f} | {med['fit']:.2f} | "
+              f"{sum(med.values()):.2f} | {f.facing} | {f.mean_residual_px:.1f} |")
+    if not args.data.is_dir():
+        print(f"\n(no accuracy table: {args.data} missing; see the docstring for the synth command)")
+        return
+    rows = evaluate_dataset(body, args.data, stride=args.stride)
+    summ = summarise(rows)
+    print("\n| view | n | MPJPE mm | PA-MPJPE mm | IoU | IoU depth-aligned | IoU Procrustes | 2D px | depth err m | facing right |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for cls, s in summ.items():
+        print(f"| {cls} | {s['n'] - s['failed']}/{s['n']} | {s['mpjpe_mm']:.0f} | {s['pa_mpjpe_mm']:.0f} | {s['iou']:.2f} | "
+              f"{s['iou_depth']:.2f} | {s['iou_pa']:.2f} | {s['kp2d_px']:.1f} | {s['depth_err_m']:.2f} | "
+              f"{100 * s['facing_ok']:.0f} % |")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"summary": summ, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

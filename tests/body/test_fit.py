@@ -1,0 +1,75 @@
+"""The body fitter on landmarks made from known Anny bodies (no MediaPipe: the truth is exact)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from phorhum_cli import camera
+from phorhum_cli.body.fit import FitConfig, fit_body, initial_yaw
+from phorhum_cli.body.landmarks import BLAZE_OF_KEYPOINT, Landmarks
+from phorhum_cli.body.metrics import pa_mpjpe, view_class
+from phorhum_cli.body.model import ANNY_TO_CAMERA, KEYPOINTS, get_body
+from phorhum_cli.body.params import BodyParams
+
+PHEN = {"gender": 0.8, "age": 0.6, "muscle": 0.5, "weight": 0.4, "height": 0.6, "proportions": 0.5}
+POSE = {"upperarm01.L": [-0.2, 0.5, 0.0], "upperarm01.R": [0.1, -0.3, 0.0], "lowerarm01.L": [-0.8, 0.0, 0.0],
+        "lowerleg01.R": [0.3, 0.0, 0.0], "upperleg01.R": [0.2, 0.05, 0.0]}
+
+
+def _yaw(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]) @ ANNY_TO_CAMERA
+
+
+@pytest.fixture(scope="module")
+def body():
+    return get_body("cpu")
+
+
+def _landmarks(body, true: BodyParams, swap: bool = False) -> Landmarks:
+    """What a perfect landmark detector would report for ``true`` (optionally with MediaPipe's
+    back-view mistake: every left/right label exchanged)."""
+    k = body.keypoints(true)
+    vis = np.where(BLAZE_OF_KEYPOINT >= 0, 1.0, 0.0)
+    lm = Landmarks(ndc=camera.project_np(k), visibility=vis, world=k - k[[11, 12]].mean(0), mask=None, size=512)
+    return lm.swapped() if swap else lm
+
+
+def test_recovers_known_pose(body):
+    """Keypoints of a known body: joints come back within 25 mm after Procrustes, reprojection < 2 px."""
+    true = BodyParams(PHEN, POSE, _yaw(0.3), np.array([0.05, 0.1, 2.8]))
+    res = fit_body(body, _landmarks(body, true), None, FitConfig())
+    kt, kf = body.keypoints(true), body.keypoints(res.params)
+    assert pa_mpjpe(kf, kt) < 0.025
+    assert res.mean_residual_px < 2.0 and res.converged
+    assert res.facing == "camera" and not res.labels_swapped
+    assert set(res.params.phenotype) == set(PHEN) and all(0 <= v <= 1 for v in res.params.phenotype.values())
+
+
+def test_back_view_resolves_facing(body):
+    """From behind, with the labels exchanged the way MediaPipe errs, the fit still turns the body
+    away from the camera (it exchanges them back) and finds the joints."""
+    true = BodyParams(PHEN, POSE, _yaw(math.pi - 0.25), np.array([0.0, 0.1, 2.8]))
+    assert view_class(true.rotation, true.translation) == "back"
+    lm = _landmarks(body, true, swap=True)
+    assert abs(initial_yaw(lm) - 0.25) < 0.5  # the mislabelled landmarks look like a front view
+    res = fit_body(body, lm, None, FitConfig())
+    assert res.facing == "away" and res.labels_swapped
+    assert pa_mpjpe(body.keypoints(res.params), body.keypoints(true)) < 0.04
+
+
+def test_silhouette_keeps_body_inside_mask(body):
+    """With a mask, the fitted body's vertices project inside it (an 8 px dilated body mask)."""
+    import cv2
+
+    true = BodyParams(PHEN, POSE, _yaw(0.0), np.array([0.0, 0.1, 2.8]))
+    v = body.mesh(true)
+    uv = (camera.project_np(v) + 1) * 256
+    mask = np.zeros((512, 512), np.uint8)
+    cv2.fillPoly(mask, list(np.round(uv[body.faces]).astype(np.int32)), 1)
+    mask = cv2.dilate(mask, np.ones((17, 17), np.uint8)).astype(np.float32)
+    res = fit_body(body, _landmarks(body, true), mask, FitConfig())
+    q = np.clip(np.round((camera.project_np(body.mesh(res.params)) + 1) * 256).astype(int), 0, 511)
+    assert mask[q[:, 1], q[:, 0]].mean() > 0.99

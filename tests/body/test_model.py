@@ -1,0 +1,41 @@
+"""The Anny wrapper: its own skinning equals Anny's, placement and keypoints are consistent."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from phorhum_cli.body.model import ANNY_TO_CAMERA, KEYPOINTS, get_body
+from phorhum_cli.body.params import BodyParams
+
+
+@pytest.fixture(scope="module")
+def body():
+    return get_body("cpu")
+
+
+def test_skinning_matches_anny(body):
+    """Our torch skinning reproduces Anny's own forward (Warp skinning) to 1e-5 m."""
+    rv = {"upperarm01.L": [-0.3, 0.4, 0.1], "lowerarm01.R": [-1.0, 0.0, 0.0], "upperleg01.L": [0.3, 0.0, 0.1],
+          "spine03": [0.0, 0.0, 0.3]}
+    ph = {"gender": 0.2, "age": 0.7, "muscle": 0.6, "weight": 0.3, "height": 0.8, "proportions": 0.4}
+    P = body.pose_matrices(rv)
+    with torch.no_grad():
+        ref = body.model(pose_parameters=P, phenotype_kwargs={k: float(v) for k, v in ph.items()})["vertices"][0]
+        ours = body.forward(body.phenotype_tensor(ph), P, torch.eye(3)[None], torch.zeros(1, 3)).vertices[0]
+    assert float((ref - ours).abs().max()) < 1e-5
+
+
+def test_placement_and_keypoints(body):
+    """x_cam = R x_anny + t; a person facing the camera has the left shoulder on the image's right,
+    the head above the feet (y down), 23 keypoints."""
+    p = BodyParams(phenotype={}, bone_rotvecs={}, rotation=ANNY_TO_CAMERA, translation=np.array([0.0, 0.0, 2.8]))
+    k = body.keypoints(p)
+    assert k.shape == (len(KEYPOINTS), 3) == (23, 3)
+    ls, rs = k[KEYPOINTS.index("left_shoulder")], k[KEYPOINTS.index("right_shoulder")]
+    nose, ankle = k[KEYPOINTS.index("nose")], k[KEYPOINTS.index("left_ankle")]
+    assert ls[0] > rs[0] + 0.25  # shoulders ~0.3-0.4 m apart
+    assert ankle[1] - nose[1] > 1.3  # y down: ankles ~1.4-1.6 m below the nose
+    assert nose[2] < ls[2]  # the nose is nearer the camera than the shoulders
+    v = body.mesh(p)
+    assert abs(v[:, 2].mean() - 2.8) < 0.2  # Anny's origin is near, not at, the body's centre
