@@ -22,6 +22,9 @@ def check(cond: bool, msg: str) -> None:
 _check = check
 
 
+PRIORS = ("ellipsoid", "body")
+"""Modes of ``ModelConfig.prior``."""
+
 FEATURE_INTERPS = ("bilinear", "bicubic", "bspline")
 """Modes of ``ModelConfig.feature_interp`` (see :mod:`phorhum_cli.model.sampling`)."""
 
@@ -64,14 +67,24 @@ class ModelConfig:
     """Semi-axes (m) of an upright ellipsoid around the volume centre that the SDF starts as
     and that the MLP learns a residual to (geometric initialisation): roughly the mean person,
     so the first sphere traces, sign and eikonal terms are meaningful from step 0."""
-    feature_interp: str = "bicubic"
-    """How the pixel-aligned features z_x = b(G(I), pi(x)) are read from G's feature map:
-    ``bilinear`` (the paper's b) or ``bicubic`` (Keys' cubic convolution, 4x4 texels). Bilinear
-    makes dz/dx, hence the SDF's gradient, jump at every feature-texel edge (64² texels for
-    ``small``: cells of ~3 cm on a person), which shows as a square grid in the normals and
-    bumps in the meshes; bicubic is C1, so normals are continuous. Same parameters either way:
-    a checkpoint can be read with the other mode (:func:`phorhum_cli.model.phorhum.with_feature_interp`).
-    Checkpoints saved before this field existed get their preset's value (see ``from_json``)."""
+    feature_interp: str = "bspline"
+    """How the pixel-aligned features z_x = b(G(I), pi(x)) are read from G's feature map
+    (:mod:`phorhum_cli.model.sampling`): ``bilinear`` (the paper's b), ``bicubic`` (Keys) or
+    ``bspline`` (uniform cubic B-spline, C2). Bilinear makes dz/dx, hence the SDF's gradient,
+    jump at every row and column of feature texels (64² for ``small``: cells of ~3.5 cm on a
+    person), a square grid in the normals and bumps in the meshes; bicubic is C1 but rings
+    (stripes at the texel pitch); the B-spline has neither and, on the shipped weights, raised
+    NC and IoU (README, "The network"). Same parameters for all three, so a checkpoint can be
+    read with another (:func:`phorhum_cli.model.phorhum.with_feature_interp`). Checkpoints
+    saved before this field existed get their preset's value (see ``from_json``)."""
+    prior: str = "ellipsoid"
+    """What the MLP's SDF output is a residual to. ``ellipsoid``: the analytic prior_axes
+    ellipsoid (body-free, the paper's method). ``body``: the signed distance to the Anny body
+    fitted to the photo (``phorhum fit``); f then also sees body features at x (that distance,
+    the body normal at the nearest body point, and that point's position on the rest-pose
+    body, :mod:`phorhum_cli.body.field`) and only has to learn clothing and hair around it."""
+    body_pe_freqs: int = 4
+    """Octaves of the Fourier encoding of the rest-pose body coordinates (prior ``body``)."""
     input_matte: bool = True
     """The network sees the person on a white background: training replaces the render's
     background using its mask, and ``reconstruct`` mattes the photo with the detector's
@@ -85,6 +98,7 @@ class ModelConfig:
                "dec_channels may have at most len(enc_channels) - 1 layers")
         _check(self.mlp_depth >= 2, "mlp_depth must be >= 2")
         _check(self.illum_dim > 0 and self.feature_dim > 0, "illum_dim and feature_dim must be > 0")
+        _check(self.prior in PRIORS, f"prior {self.prior!r} is not one of {', '.join(PRIORS)}")
         _check(self.feature_interp in FEATURE_INTERPS,
                f"feature_interp {self.feature_interp!r} is not one of {', '.join(FEATURE_INTERPS)}")
 
@@ -92,16 +106,23 @@ class ModelConfig:
     @classmethod
     def tiny(cls) -> "ModelConfig":
         """For tests: runs in milliseconds. Its prior is a 0.5 m sphere: the analytic shape the
-        tests' toy datasets are made of."""
+        tests' toy datasets are made of. Reads its features bilinearly, as every tiny model did
+        before ``feature_interp`` existed (tests/model checks the other modes on it)."""
         return cls(name="tiny", image_size=32, enc_channels=(8, 16, 16), dec_channels=(16,),
                    feature_dim=8, mlp_width=32, mlp_depth=3, pe_freqs=2, shading_width=16,
                    shading_depth=2, illum_dim=16, prior_axes=(0.5, 0.5, 0.5),
-                   init_sharpness=20.0, input_matte=False)
+                   init_sharpness=20.0, input_matte=False, feature_interp="bilinear")
 
     @classmethod
     def small(cls) -> "ModelConfig":
         """CPU-trainable default: the shipped model."""
         return cls()
+
+    @classmethod
+    def small_body(cls) -> "ModelConfig":
+        """``small`` with the body prior: the network learns clothing and hair around the Anny
+        body fitted to the photo."""
+        return cls(name="small-body", prior="body")
 
     @classmethod
     def paper(cls) -> "ModelConfig":
@@ -116,7 +137,7 @@ class ModelConfig:
 
     @classmethod
     def preset(cls, name: str) -> "ModelConfig":
-        presets = {"tiny": cls.tiny, "small": cls.small, "paper": cls.paper}
+        presets = {"tiny": cls.tiny, "small": cls.small, "small-body": cls.small_body, "paper": cls.paper}
         if name not in presets:
             raise ConfigError(f"unknown model preset {name!r}; choose one of {', '.join(presets)}")
         return presets[name]()
@@ -140,11 +161,11 @@ class ModelConfig:
         kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()}
         if "feature_interp" not in kwargs:
             # Written before the field existed (all such weights were trained with bilinear
-            # sampling): read it as its preset reads today, so the shipped `small` weights get
-            # the smooth normals and a `paper` model keeps the paper's bilinear b.
+            # reads): read it as its preset reads today, so the shipped `small` weights get the
+            # B-spline's smooth normals and a `paper` model keeps the paper's bilinear b.
             base = kwargs.get("name")
             kwargs["feature_interp"] = (cls.preset(base).feature_interp
-                                        if base in ("tiny", "small", "paper") else "bilinear")
+                                        if base in ("tiny", "small", "small-body", "paper") else "bilinear")
         try:
             return cls(**kwargs)
         except TypeError as exc:

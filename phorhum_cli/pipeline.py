@@ -65,8 +65,13 @@ def _batched_query(model, enc, points: np.ndarray, device, batch: int, normals: 
 
 
 def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshConfig(),
-                      device: str | torch.device = "cpu", progress: ProgressFn | None = None) -> Reconstruction:
-    """Reconstruct one square, person-centred crop (S, S, 3) uint8 into a coloured mesh."""
+                      device: str | torch.device = "cpu", progress: ProgressFn | None = None,
+                      body=None) -> Reconstruction:
+    """Reconstruct one square, person-centred crop (S, S, 3) uint8 into a coloured mesh.
+
+    ``body``: the fitted body as a :class:`~phorhum_cli.body.field.BodySDF` (depth-normalised,
+    in this crop's camera), required by body-prior networks.
+    """
     from .geometry.octree import extract_mesh
     from .io.images import square_resize
 
@@ -78,6 +83,8 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
     x = torch.from_numpy(crop).float().div(255.0).permute(2, 0, 1)[None].to(device)  # (1, 3, S, S)
     with torch.no_grad():
         enc = model.encode(x)
+    if body is not None:
+        enc.body = [body]
     t1 = time.perf_counter()
 
     def sdf(points: np.ndarray) -> np.ndarray:
@@ -165,7 +172,8 @@ def find_person_crop(image: np.ndarray, name: str, matte: bool = False):
     from .detect import crop_person  # raises NoPersonError naming the file
 
     res = crop_person(image, name=name, matte=matte)
-    return res.crop, {"box": [float(v) for v in res.box], "transform": res.transform, "matte": matte}
+    return res.crop, {"box": [float(v) for v in res.box], "transform": res.transform, "matte": matte,
+                      "mask": res.mask}
 
 
 def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint: str | Path | None = None,
@@ -201,7 +209,29 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         crop, crop_info = find_person_crop(image, name=str(image_path), matte=model.cfg.input_matte)
     else:
         crop = image
-    rec = reconstruct_image(model, crop, mesh_cfg, dev, progress)
+    body_fit = None
+    body_field = None
+    if model.cfg.prior == "body":  # fit the Anny body first: the network reconstructs around it
+        from .body.field import body_sdf
+        from .body.model import get_body
+        from .body.photo import PhotoFit, fit_crop
+
+        body_model = get_body(dev)
+        t_fit = time.perf_counter()
+        fit, lm, t_lm = fit_crop(body_model, crop, None if crop_info is None else crop_info["mask"],
+                                 str(image_path), progress=progress)
+        body_fit = PhotoFit(fit=fit, landmarks=lm, crop=crop, crop_info={k: v for k, v in (crop_info or {}).items() if k != "mask"},
+                            seconds={"landmarks": t_lm, "fit": fit.seconds})
+        body_field = body_sdf(body_model, fit.params)
+        fit_s = time.perf_counter() - t_fit
+        if not fit.converged:
+            log.warning("%s: the body fit did not converge (mean keypoint residual %.1f px); the reconstruction "
+                        "follows a poorly fitted body", image_path, fit.mean_residual_px)
+    if crop_info is not None:
+        crop_info.pop("mask", None)
+    rec = reconstruct_image(model, crop, mesh_cfg, dev, progress, body=body_field)
+    if body_fit is not None:
+        rec.timings["body_fit_s"] = fit_s
     if len(rec.faces) == 0:
         from .errors import PhorhumError
         raise PhorhumError(f"{image_path}: the network found no surface in the volume; "
@@ -222,6 +252,11 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         save_fitted_light(tmp / "light.json", model, rec.code, dev, source=str(image_path),
                           checkpoint=None if checkpoint is None else str(checkpoint))
         files["light"] = "light.json"
+        if body_fit is not None:  # the body the network reconstructed around, overlaying the meshes
+            from .body.photo import write_body_files
+
+            write_body_files(tmp, body_model, body_fit, str(image_path), offset, depth_normalise=True)
+            files.update(body="body.json", body_mesh="body.glb", body_overlay="body_overlay.png")
         t = time.perf_counter()
         for name, img in render_previews(rec).items():
             save_png(tmp / f"preview_{name}.png", img)

@@ -56,6 +56,16 @@ def evaluate_example(body: AnnyBody, ex: dict, cfg: FitConfig = FitConfig(), iou
                kp2d_px=M.keypoint_error_px(kf, kt, CROP), depth_err_m=float(abs(vf.mean(0)[2] - vt.mean(0)[2])),
                facing_ok=bool(float(ft[[0, 2]] @ ff[[0, 2]]) > 0), converged=fit.converged,
                labels_swapped=fit.labels_swapped)
+    # the fitter's errors in its own parameters: what a model trained on perturbed true bodies
+    # must be robust to (the body-conditioned field samples its perturbations from these)
+    from .fit import FIT_BONES
+
+    row["bone_rotvec_err"] = {b: (np.asarray(fit.params.bone_rotvecs.get(b, [0.0] * 3))
+                                  - np.asarray(true.bone_rotvecs.get(b, [0.0] * 3))).round(4).tolist() for b in FIT_BONES}
+    row["phenotype_err"] = {k: round(fit.params.phenotype[k] - true.phenotype.get(k, 0.5), 4) for k in fit.params.phenotype}
+    dR = fit.params.rotation @ np.asarray(true.rotation).T
+    row["rotation_err_deg"] = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))))
+    row["translation_err_m"] = (np.asarray(fit.params.translation) - np.asarray(true.translation)).round(4).tolist()
     return row
 
 

@@ -72,6 +72,8 @@ class FitConfig:
     w_hinge: float = 1.0
     w_upright: float = 0.5
     w_shape: float = 0.02
+    min_visibility: float = 0.5
+    """Landmarks with a lower MediaPipe visibility are ignored."""
     hypotheses: bool = True
     """Also fit with MediaPipe's left/right labels exchanged and keep the better fit."""
     kp_support: int = 64
@@ -157,10 +159,12 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
 
     uv = torch.tensor(np.stack([h.ndc for h in hyps]), dtype=torch.float32, device=dev)  # (B, K, 2)
     vis = torch.tensor(np.stack([h.visibility for h in hyps]), dtype=torch.float32, device=dev)  # (B, K)
-    vis = torch.where(vis > 0.2, vis, torch.zeros_like(vis))
+    # landmarks MediaPipe is unsure of are its guesses (a leg in the dark, an arm behind the
+    # back): they are left out, and the pose prior keeps those limbs standing
+    vis = torch.where(vis > cfg.min_visibility, vis, torch.zeros_like(vis))
     world = torch.tensor(np.stack([h.world for h in hyps]), dtype=torch.float32, device=dev)  # (B, K, 3)
     has_world = bool(np.any(lm.world))
-    w3 = _kp_weights_3d(cfg.w_kp3d_legs).to(dev)[None] * (vis > 0.3).float()  # (B, K)
+    w3 = _kp_weights_3d(cfg.w_kp3d_legs).to(dev)[None] * (vis > 0).float()  # (B, K)
 
     # sparse keypoint regressor + silhouette vertices: skin only what the energy looks at
     W = body.kp_weights

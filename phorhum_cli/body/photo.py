@@ -116,12 +116,22 @@ def overlay_image(body: AnnyBody, pf: PhotoFit) -> np.ndarray:
     return out
 
 
-def write_body_files(folder: Path, body: AnnyBody, pf: PhotoFit, image: str, offset: np.ndarray | None) -> None:
-    """Write the three body files into ``folder`` (which exists)."""
+def write_body_files(folder: Path, body: AnnyBody, pf: PhotoFit, image: str, offset: np.ndarray | None,
+                     depth_normalise: bool = False) -> None:
+    """Write the three body files into ``folder`` (which exists).
+
+    ``offset``: the upright offset of a reconstruction in the same folder (body.glb then
+    overlays its meshes); ``depth_normalise``: scale the body about the camera centre to
+    camera.SUBJECT_DISTANCE, the frame every reconstruction is in ("as if at 2.8 m").
+    """
+    from .. import camera
     from ..io.images import save_png
     from ..io.meshes import camera_to_upright, write_mesh
 
     v = body.mesh(pf.fit.params)
+    z = float(np.asarray(pf.fit.params.translation)[2])
+    scale = camera.SUBJECT_DISTANCE / z if depth_normalise and z > 0.5 else 1.0
+    v = v * scale
     if offset is None:
         up, offset = camera_to_upright(v)
     else:
@@ -131,7 +141,9 @@ def write_body_files(folder: Path, body: AnnyBody, pf: PhotoFit, image: str, off
     save_png(folder / "body_overlay.png", overlay_image(body, pf))
     rec = body_record(pf, image)
     rec["upright_offset"] = [float(x) for x in offset]
-    rec["upright_note"] = "body.glb is Y-up: upright = diag(1,-1,-1) @ camera + upright_offset"
+    rec["glb_depth_scale"] = scale
+    rec["upright_note"] = ("body.glb is Y-up: upright = diag(1,-1,-1) @ (glb_depth_scale * camera) + upright_offset; "
+                           "glb_depth_scale puts the body at 2.8 m like the reconstruction it sits in")
     _write_json(folder / "body.json", rec)
 
 
@@ -164,7 +176,7 @@ def save_fit(out_root: Path, stem: str, body: AnnyBody, pf: PhotoFit, image: str
 
         tmp = Path(mkdtemp(prefix=".body.", dir=target))
         try:
-            write_body_files(tmp, body, pf, image, offset)
+            write_body_files(tmp, body, pf, image, offset, depth_normalise=True)
             for name in BODY_FILES:
                 os.replace(tmp / name, target / name)
         finally:

@@ -20,6 +20,18 @@ def positional_encoding(x: torch.Tensor, n_freqs: int) -> torch.Tensor:
     return torch.cat([x, torch.sin(xf), torch.cos(xf)], dim=-1)
 
 
+def body_input_dim(cfg: ModelConfig) -> int:
+    """Channels :func:`body_inputs` adds to f's input."""
+    return 1 + 3 + 3 + 6 * cfg.body_pe_freqs
+
+
+def body_inputs(body: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
+    """Body features (N, 7) [d (m), n, r (m)] -> f's body inputs (N, body_input_dim):
+    10 d (decimetres, so a typical garment offset is ~0.1-1), the normal, and the Fourier
+    encoding of the rest-pose coordinates (r / 1 m: the body spans about [-0.9, 0.9])."""
+    return torch.cat([10.0 * body[:, :1], body[:, 1:4], positional_encoding(body[:, 4:7], cfg.body_pe_freqs)], dim=-1)
+
+
 class ImplicitField(nn.Module):
     """f: (features (N, C), normalised points (N, 3)) -> (sdf (N,), albedo (N, 3)).
 
@@ -33,6 +45,8 @@ class ImplicitField(nn.Module):
         super().__init__()
         self.cfg = cfg
         in_dim = cfg.feature_dim + 3 + 6 * cfg.pe_freqs
+        if cfg.prior == "body":  # + body features, appended last (see body_inputs)
+            in_dim += body_input_dim(cfg)
         self.in_dim = in_dim
         self.skip_at = cfg.mlp_depth // 2
         layers = []
@@ -50,9 +64,15 @@ class ImplicitField(nn.Module):
         self.register_buffer("axes", torch.tensor(cfg.prior_axes, dtype=torch.float32), persistent=False)
 
     def forward(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
-                center: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """feats (N, C), xn (N, 3) normalised, x_metric (N, 3) metres -> (sdf (N,), albedo (N, 3))."""
-        h0 = torch.cat([feats, positional_encoding(xn, self.cfg.pe_freqs)], dim=-1)  # (N, in_dim)
+                center: torch.Tensor, body: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """feats (N, C), xn (N, 3) normalised, x_metric (N, 3) metres, body (N, 7) body features
+        [d, n, r] (prior ``body`` only) -> (sdf (N,), albedo (N, 3))."""
+        parts = [feats, positional_encoding(xn, self.cfg.pe_freqs)]
+        if self.cfg.prior == "body":
+            if body is None:
+                raise ValueError("a body-prior field needs body features (Encoding.body)")
+            parts.append(body_inputs(body, self.cfg))
+        h0 = torch.cat(parts, dim=-1)  # (N, in_dim)
         h = h0
         for i, layer in enumerate(self.layers):
             if i == self.skip_at:
@@ -62,8 +82,11 @@ class ImplicitField(nn.Module):
         # The ellipsoid prior is an additive, analytic term: the network learns the residual.
         # (|q| - 1) * min(axes) with q = (x - c) / axes: a smooth approximation of the
         # ellipsoid's SDF, exact on its surface and within a factor max/min of it elsewhere.
-        q = (x_metric - center) / self.axes
-        prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
+        if self.cfg.prior == "body":
+            prior = body[:, 0]  # signed distance to the fitted body (m)
+        else:
+            q = (x_metric - center) / self.axes
+            prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
         sdf = o[:, 0] + prior
         albedo = torch.sigmoid(o[:, 1:])
         return sdf, albedo

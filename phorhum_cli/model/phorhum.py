@@ -24,6 +24,8 @@ class Encoding:
     """(B, C, h, w) pixel-aligned feature map, channels-last in memory (faster grid_sample)."""
     code: torch.Tensor
     """(B, illum_dim) illumination code l."""
+    body: list | None = None
+    """Per image, the fitted body as a :class:`phorhum_cli.body.field.BodySDF` (prior ``body``)."""
 
 
 class Phorhum(nn.Module):
@@ -61,7 +63,15 @@ class Phorhum(nn.Module):
         B, N, _ = points.shape
         z = self.sample_features(enc, points).reshape(B * N, -1)  # (BN, C)
         x = points.reshape(B * N, 3)
-        sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center)
+        body = None
+        if self.cfg.prior == "body":
+            if enc.body is None or len(enc.body) != B:
+                from ..errors import ConfigError
+
+                raise ConfigError("this network reconstructs around a fitted body (prior 'body'): "
+                                  "give it one (phorhum reconstruct fits it; Encoding.body)")
+            body = torch.cat([enc.body[b].features(points[b]) for b in range(B)])  # (BN, 7)
+        sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center, body)
         return sdf.view(B, N), albedo.view(B, N, 3)
 
     def query_sdf(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
@@ -108,3 +118,40 @@ def with_feature_interp(model: Phorhum, mode: str) -> Phorhum:
     model.cfg = cfg
     model.field.cfg = cfg
     return model
+
+
+def grow_from(model: Phorhum, state: dict[str, torch.Tensor]) -> list[str]:
+    """Load ``state`` (a checkpoint of a network that differs from ``model`` only in f's input
+    width, e.g. an ellipsoid-prior ``small`` into ``small-body``) into ``model``.
+
+    Tensors of equal shape are copied; a linear layer whose input grew keeps the old columns
+    (new inputs are appended last) and gets zero weights on the new ones, so at the first step
+    f computes exactly what the old network did, now as a residual to the new prior.
+    Returns the names of the grown tensors; raises ConfigError for anything else.
+    """
+    from ..errors import ConfigError
+
+    own = model.state_dict()
+    grown = []
+    with torch.no_grad():
+        for k, v in own.items():
+            if k not in state:
+                raise ConfigError(f"--init: the checkpoint has no tensor {k!r}; it is not a smaller twin of this network")
+            w = state[k].to(v.dtype)
+            if w.shape == v.shape:
+                v.copy_(w)
+            elif w.ndim == 2 and v.ndim == 2 and w.shape[0] == v.shape[0] and w.shape[1] < v.shape[1]:
+                v.zero_()
+                v[:, :w.shape[1]] = w
+                grown.append(k)
+            else:
+                raise ConfigError(f"--init: tensor {k!r} has shape {tuple(w.shape)} in the checkpoint but "
+                                  f"{tuple(v.shape)} here; only f's input may grow")
+        if grown and model.cfg.prior == "body":
+            # The old SDF output was a residual to another prior: start the new one at zero
+            # (the field is then exactly the body's SDF), keep the albedo head and every
+            # hidden layer, which hold what the old network learnt from images.
+            nn.init.normal_(model.field.out.weight[:1], 0.0, 1e-3)
+            model.field.out.bias[:1].zero_()
+            grown.append("field.out (SDF row reset)")
+    return grown

@@ -8,8 +8,9 @@ Three interpolations of the same map (``ModelConfig.feature_interp``):
   negative lobes sharpen, so texel-to-texel variation of the map comes out as ripples.
 * ``bspline`` (uniform cubic B-spline over the texels as control points): C2, positive weights
   (no overshoot); it approximates rather than interpolates, a [1 4 1] / 6 blur at texel centres.
-  Evaluated with four bilinear reads (Sigg & Hadwiger 2005, "Fast third-order texture
-  filtering"), so it costs about what bicubic costs and autograd gives exact derivatives.
+  Two evaluations of the same function (tests check they agree): a fused 16-tap gather for
+  frozen features (inference), and four bilinear reads (Sigg & Hadwiger 2005, "Fast third-order
+  texture filtering") for features being trained, whose eikonal loss needs a double backward.
 """
 from __future__ import annotations
 
@@ -21,7 +22,11 @@ def sample_map(features: torch.Tensor, uv: torch.Tensor, mode: str) -> torch.Ten
     """features (B, C, h, w), uv (B, N, 2) NDC in [-1, 1] (align_corners=False, border
     padding) -> (B, N, C) read with ``mode`` ("bilinear" | "bicubic" | "bspline")."""
     if mode == "bspline":
-        return _bspline(features, uv)
+        # Frozen features (inference: meshing, normals) take the fused gather; features that
+        # train need the eikonal loss's double backward, which only the bilinear reads have.
+        if features.requires_grad:
+            return _bspline_reads(features, uv)
+        return _bspline_gather(features, uv)
     if mode not in ("bilinear", "bicubic"):
         raise ValueError(f"mode {mode!r} is not bilinear, bicubic or bspline")
     f = F.grid_sample(features, uv[:, :, None, :], mode=mode, padding_mode="border",
@@ -29,7 +34,42 @@ def sample_map(features: torch.Tensor, uv: torch.Tensor, mode: str) -> torch.Ten
     return f[..., 0].transpose(1, 2)  # (B, N, C)
 
 
-def _bspline(features: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+_BSPLINE = torch.tensor([[-1.0, 3.0, -3.0, 1.0],
+                         [3.0, -6.0, 3.0, 0.0],
+                         [-3.0, 0.0, 3.0, 0.0],
+                         [1.0, 4.0, 1.0, 0.0]], dtype=torch.float64) / 6.0
+"""[t^3, t^2, t, 1] @ _BSPLINE = the weights of texels i - 1 .. i + 2 at x = i + t."""
+
+
+def _bspline_gather(features: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """The B-spline as one fused 16-tap weighted gather (``embedding_bag``): no (B, C, N, 4)
+    intermediate, about the cost of a bicubic read, differentiable once in ``uv`` (normals);
+    torch has no double backward for its per-sample weights (the eikonal loss needs one).
+    Few, large tensor ops on purpose: on a busy 2-core machine each op costs ~8 ms."""
+    B, C, h, w = features.shape
+    N = uv.shape[1]
+    half = uv.new_tensor([w / 2.0, h / 2.0])
+    x = torch.addcmul(half - 0.5, uv, half)  # (B, N, 2) texel coordinates (texel k's centre at k)
+    i = torch.floor(x)
+    t = x - i
+    t2 = t * t
+    m = _BSPLINE.to(uv)
+    basis = torch.stack([t2 * t, t2, t], dim=-1) @ m[:3] + m[3]  # (B, N, 2, 4)
+    hi = torch.tensor([[w - 1], [h - 1]], dtype=torch.int32, device=uv.device)
+    taps = torch.clamp(i.int()[..., None] + torch.arange(-1, 3, dtype=torch.int32, device=uv.device),
+                       min=torch.zeros_like(hi), max=hi)  # (B, N, 2, 4) texel columns, rows
+    idx = taps[:, :, 1, :, None] * w + taps[:, :, 0, None, :]  # (B, N, 4, 4) row-major texel index
+    if B > 1:
+        idx = idx + (torch.arange(B, dtype=torch.int32, device=uv.device) * (h * w))[:, None, None, None]
+    wts = basis[:, :, 1, :, None] * basis[:, :, 0, None, :]  # (B, N, 4, 4) = wy * wx
+    table = features.permute(0, 2, 3, 1).reshape(B * h * w, C)  # (Bhw, C); a view if channels-last
+    out = F.embedding_bag(idx.reshape(B * N, 16), table, per_sample_weights=wts.reshape(B * N, 16),
+                          mode="sum")  # (BN, C)
+    return out.view(B, N, C)
+
+
+def _bspline_reads(features: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """The B-spline as four bilinear reads (twice differentiable: training)."""
     B, C, h, w = features.shape
     N = uv.shape[1]
     size = uv.new_tensor([w, h])

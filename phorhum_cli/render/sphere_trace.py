@@ -36,10 +36,23 @@ class RaySdf:
         # any point on the ray gives the same projection; use a point inside the volume
         z = model.sample_features(enc, dirs * camera.SUBJECT_DISTANCE)  # (B, N, C)
         self.z = z.reshape(B * N, -1)  # (BN, C)
+        self.N = N
+        self.bodies = enc.body if model.cfg.prior == "body" else None
+
+    def _body(self, points: torch.Tensor, ray: torch.Tensor) -> torch.Tensor | None:
+        """Body features (M, 7) of points on rays ``ray`` (M,), each from its own image's body."""
+        if self.bodies is None:
+            return None
+        b = torch.div(ray, self.N, rounding_mode="floor")
+        out = points.new_zeros(len(points), 7)
+        for i in torch.unique(b).tolist():
+            sel = b == i
+            out[sel] = self.bodies[i].features(points[sel])
+        return out
 
     def __call__(self, points: torch.Tensor, ray: torch.Tensor) -> torch.Tensor:
         m = self.model
-        sdf, _ = m.field(self.z[ray], camera.normalise_points(points), points, m.center)
+        sdf, _ = m.field(self.z[ray], camera.normalise_points(points), points, m.center, self._body(points, ray))
         return sdf
 
 

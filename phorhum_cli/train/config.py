@@ -31,6 +31,9 @@ class TrainConfig:
     normalise_depth: bool = True
     """Scale each example's 3D samples about the camera centre so its subject stands at
     camera.SUBJECT_DISTANCE (images unchanged; see train.data.depth_scale)."""
+    body_perturb: float = 1.0
+    """Body-prior models (ModelConfig.prior 'body') train on each example's true Anny body with
+    fitter-like errors added (body.perturb); this multiplies their spread (0: the exact body)."""
     # --- supervision samples per example (paper: 512 each) -------------------------------
     n_surface: int = 512
     """Surface samples O per example (L_g, L_a1)."""
@@ -146,7 +149,7 @@ class TrainConfig:
 
     @classmethod
     def preset(cls, name: str) -> "TrainConfig":
-        presets = {"tiny": cls.tiny, "small": cls.small, "paper": cls.paper}
+        presets = {"tiny": cls.tiny, "small": cls.small, "small-body": cls.small, "paper": cls.paper}
         if name not in presets:
             raise ConfigError(f"unknown train preset {name!r}; choose one of {', '.join(presets)}")
         return presets[name]()

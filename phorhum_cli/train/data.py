@@ -73,9 +73,13 @@ class SynthTrainDataset(Dataset):
       patch_valid (Q,); shade_normal/albedo/rgb (Ns_px, 3), shade_valid (); skipped () int.
     """
 
-    def __init__(self, folder: Path, cfg: TrainConfig, image_size: int, matte: bool = False) -> None:
+    def __init__(self, folder: Path, cfg: TrainConfig, image_size: int, matte: bool = False,
+                 bodies: bool = False) -> None:
         self.folder = Path(folder)
         self.matte = matte
+        self.bodies = bodies
+        """Also give ``body``: the example's true body, perturbed (body.perturb), as a
+        ``phorhum-body/1`` JSON string (for body-prior models)."""
         self.meta, self.paths = list_examples(self.folder)
         self.cfg = cfg
         self.image_size = image_size
@@ -91,6 +95,14 @@ class SynthTrainDataset(Dataset):
                 raise KeyError(f"missing arrays {missing}")
             out = {k: z[k] for k in REQUIRED}
             out["depth_scale"] = np.float64(depth_scale(z["meta"] if "meta" in z.files else None))
+            if self.bodies:
+                import json
+
+                from ..body.params import body_of_example
+
+                if "meta" not in z.files:
+                    raise KeyError("meta (the body record) missing")
+                out["body"] = body_of_example(json.loads(str(z["meta"])))
             return out
 
     def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
@@ -190,6 +202,12 @@ class SynthTrainDataset(Dataset):
         out["shade_normal"] = f32(nrm)
         out["shade_albedo"] = f32(alb_f[pi, pj])
         out["shade_rgb"] = f32(rgb[pi, pj])
+        if "body" in z:
+            import json
+
+            from ..body.perturb import perturb_body
+
+            out["body"] = json.dumps(perturb_body(z["body"], rng, cfg.body_perturb).to_json())
         return out
 
 
@@ -228,7 +246,9 @@ class StepBatchSampler(Sampler):
 
 def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     """Stack example dicts into batch tensors (B, ...); ``skipped`` summed."""
-    out = {k: torch.stack([it[k] for it in items]) for k in items[0] if k != "skipped"}
+    out = {k: torch.stack([it[k] for it in items]) for k in items[0] if k not in ("skipped", "body")}
+    if "body" in items[0]:
+        out["body"] = [it["body"] for it in items]  # JSON strings
     out["skipped"] = torch.stack([it["skipped"] for it in items]).sum()
     return out
 
@@ -267,6 +287,8 @@ def load_val_example(folder: Path, image_size: int, matte: bool = False) -> dict
         try:
             with np.load(p, allow_pickle=False) as z:
                 ex = {k: z[k] for k in ("image", "albedo_front", "albedo_back", "normal_front", "mask")}
+                if "meta" in z.files:
+                    ex["meta"] = str(z["meta"])
             ex["image_in"] = _resize_area(matte_image(ex["image"], ex["mask"]) if matte else ex["image"], image_size)
             return ex
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):

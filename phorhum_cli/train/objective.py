@@ -17,6 +17,23 @@ from . import losses as L
 from .config import TrainConfig
 
 
+def _batch_bodies(batch: dict) -> list:
+    """The (perturbed) true body of every example of a batch as BodySDFs, depth-normalised the
+    way the batch's points are (train.data.depth_scale)."""
+    import json
+
+    from ..body.field import body_sdf
+    from ..body.model import get_body
+    from ..body.params import BodyParams
+
+    if "body" not in batch:
+        from ..errors import DatasetError
+
+        raise DatasetError("a body-prior model needs each example's body; the dataset gave none")
+    body = get_body()
+    return [body_sdf(body, BodyParams.from_json(json.loads(s))) for s in batch["body"]]
+
+
 class PhorhumObjective(nn.Module):
     """forward(batch, w_g1) -> (total loss, {term: detached scalar}) for a Phorhum ``model``."""
 
@@ -46,6 +63,8 @@ class PhorhumObjective(nn.Module):
             enc = m.encode(image)
         enc.features = enc.features.float()
         enc.code = enc.code.float()
+        if m.cfg.prior == "body":
+            enc.body = _batch_bodies(batch)
 
         # --- sparse 3D supervision: surface, near, uniform samples ----------------------
         Ns, Nn = batch["surface_points"].shape[1], batch["near_points"].shape[1]

@@ -130,8 +130,19 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
     if init is not None:
         model = load_model(init)
         if model.cfg != model_cfg:
-            raise ConfigError(f"--init {init} has model preset {model.cfg.name!r}, the run uses "
-                              f"{model_cfg.name!r}; pass a matching --config")
+            import dataclasses
+
+            from ..model.phorhum import grow_from
+
+            same_but_prior = dataclasses.replace(model.cfg, name=model_cfg.name, prior=model_cfg.prior,
+                                                 body_pe_freqs=model_cfg.body_pe_freqs) == model_cfg
+            if not same_but_prior:
+                raise ConfigError(f"--init {init} has model preset {model.cfg.name!r}, the run uses "
+                                  f"{model_cfg.name!r}; pass a matching --config")
+            old = model
+            model = build_model(model_cfg)
+            grown = grow_from(model, old.state_dict())
+            log.info("--init %s: %s -> %s, grew %s", init, old.cfg.name, model_cfg.name, ", ".join(grown))
         model.train()
     else:
         model = build_model(model_cfg)
@@ -166,7 +177,8 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
         objective = DDP(objective, device_ids=[device.index] if device.type == "cuda" else None,
                         find_unused_parameters=not (cfg.use_rendering and cfg.use_shading))
 
-    dataset = SynthTrainDataset(data, cfg, model_cfg.image_size, matte=model_cfg.input_matte)
+    dataset = SynthTrainDataset(data, cfg, model_cfg.image_size, matte=model_cfg.input_matte,
+                                bodies=model_cfg.prior == "body")
     sampler = StepBatchSampler(len(dataset), cfg.batch_size, start, cfg.steps, cfg.seed,
                                dist_info.rank, dist_info.world)
     loader = torch.utils.data.DataLoader(dataset, batch_sampler=sampler, collate_fn=collate,
@@ -185,7 +197,7 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
     try:
         for i, batch in enumerate(loader):
             step = start + i
-            batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+            batch = {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()}
             lr = cfg.lr_at(step)
             for g in opt.param_groups:
                 g["lr"] = lr
@@ -296,6 +308,16 @@ def write_validation(model, ex: dict[str, np.ndarray], path: Path, cfg: TrainCon
     S = cfg.val_resolution
     img = torch.from_numpy(ex["image_in"]).float().permute(2, 0, 1)[None].to(device) / 255.0
     enc = model.encode(img)
+    if model.cfg.prior == "body":  # the example's true body, depth-normalised like its samples
+        import json
+
+        from ..body.field import body_sdf
+        from ..body.model import get_body
+        from ..body.params import body_of_example
+
+        if "meta" not in ex:
+            return
+        enc.body = [body_sdf(get_body(), body_of_example(json.loads(ex["meta"])))]
     views = render_views(model, enc, S, S, n_sign=cfg.sign_samples, n_steps=cfg.trace_steps, eps=cfg.trace_eps)
     model.train(was_training)
 

@@ -57,7 +57,7 @@ def test_evaluate_writes_results_and_pictures(tiny, monkeypatch):
     md = (out / "results.md").read_text()
     assert "| **mean** |" in md and "PIFuHD" in md and "n/a" in md
     # Roughness of the front normals: a smooth sphere against the GT sphere's normal map.
-    assert "rough. ratio" in md and block["feature_interp"] == "bicubic"
+    assert "rough. ratio" in md and block["feature_interp"] == "bilinear"  # tiny's
     for r in block["rows"]:
         assert 0 < r["roughness_true_deg"] < 30 and 0 < r["roughness_pred_deg"] < 30
     assert m["roughness_ratio"] == pytest.approx(m["roughness_pred_deg"] / m["roughness_true_deg"])

@@ -109,14 +109,15 @@ def test_feature_interp_field_presets_and_validation():
     from phorhum_cli.model.phorhum import with_feature_interp
 
     assert ModelConfig.paper().feature_interp == "bilinear"  # the paper's b
-    assert ModelConfig.small().feature_interp == "bicubic"
+    assert ModelConfig.tiny().feature_interp == "bilinear"
+    assert ModelConfig.small().feature_interp == "bspline"
     with pytest.raises(ConfigError, match="feature_interp"):
         ModelConfig(feature_interp="nearest")
     m = build_model(ModelConfig.tiny())
     assert with_feature_interp(m, "bilinear").cfg.feature_interp == "bilinear"
     with pytest.raises(ConfigError):
         with_feature_interp(m, "cubic")
-    # the same parameters read either way: bicubic equals bilinear on texel centres
+    # the same parameters read every way: bicubic equals bilinear on texel centres
     enc = m.encode(torch.rand(1, 3, 32, 32))
     W = enc.features.shape[-1]
     uv = (2 * torch.arange(3, 6, dtype=torch.float32) + 1) / W - 1
@@ -142,7 +143,7 @@ def _old_checkpoint(tmp_path, cfg: ModelConfig):
     return path, model
 
 
-@pytest.mark.parametrize("name, expected", [("tiny", "bicubic"), ("small", "bicubic"),
+@pytest.mark.parametrize("name, expected", [("tiny", "bilinear"), ("small", "bspline"),
                                             ("paper", "bilinear"), ("mine", "bilinear")])
 def test_old_config_checkpoints_load_with_their_presets_interpolation(tmp_path, name, expected):
     import dataclasses
@@ -166,8 +167,8 @@ def test_new_checkpoints_keep_their_interpolation(tmp_path):
     assert load_model(tmp_path / "new.safetensors").cfg == cfg
 
 
-def test_shipped_weights_load_with_bicubic_features():
+def test_shipped_weights_load_with_bspline_features():
     from phorhum_cli.io.checkpoints import load_model
 
     m = load_model(None)  # its stored config predates feature_interp
-    assert m.cfg.name == "small" and m.cfg.feature_interp == "bicubic"
+    assert m.cfg.name == "small" and m.cfg.feature_interp == "bspline"

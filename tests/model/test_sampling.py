@@ -74,3 +74,25 @@ def test_grid_sample_modes_are_torchs_and_bad_modes_raise():
         assert torch.equal(sample_map(f, uv, mode), ref[..., 0].transpose(1, 2))
     with pytest.raises(ValueError, match="nearest"):
         sample_map(f, uv, "nearest")
+
+
+def test_bspline_paths_agree_everywhere_and_training_path_has_a_double_backward():
+    from phorhum_cli.model import sampling
+
+    torch.manual_seed(2)
+    f = torch.randn(2, 4, 9, 11, dtype=torch.float64)
+    uv = (torch.rand(2, 200, 2, dtype=torch.float64) * 2 - 1) * 1.4  # beyond the border too
+    ref = _bspline_16_taps(f, uv)
+    assert torch.allclose(sampling._bspline_gather(f, uv), ref, atol=1e-12)
+    assert torch.allclose(sampling._bspline_reads(f, uv), ref, atol=1e-12)
+    # first derivatives agree (the normals of inference and of training are the same)
+    u1, u2 = uv.clone().requires_grad_(True), uv.clone().requires_grad_(True)
+    (g1,) = torch.autograd.grad(sampling._bspline_gather(f, u1).sum(), u1)
+    (g2,) = torch.autograd.grad(sampling._bspline_reads(f, u2).sum(), u2)
+    assert torch.allclose(g1, g2, atol=1e-10)
+    # trainable features take the four reads: an eikonal-style loss on d/duv backpropagates
+    ft = f.clone().requires_grad_(True)
+    u = uv.clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(sample_map(ft, u, "bspline").sum(), u, create_graph=True)
+    (g ** 2).sum().backward()
+    assert ft.grad is not None and float(ft.grad.abs().sum()) > 0

@@ -1,0 +1,148 @@
+"""The body as a field: signed distance to a posed Anny body and where on the body a point is.
+
+The body-conditioned SDF (``ModelConfig.prior == "body"``) is ``d_body(x) + f(...)``; f sees,
+besides the paper's inputs, the body features of this module at x:
+
+* ``d``  signed distance to the body (m), negative inside, clamped to +-``max_dist``;
+* ``n``  the body's normal at the nearest body point (camera frame);
+* ``r``  that point's position on the rest-pose, mean-shape body (Anny's A-pose, metres,
+         centred): the same for a sleeve whatever the arm's pose, so garments are learnt once.
+
+Closest points come from Warp's BVH (``wp.mesh_query_point``, sign from the face normal; the
+posed Anny body is watertight). The distance stays differentiable in x without
+differentiating Warp: ``d = sign * |x - c|`` with the closest point c held fixed, whose
+gradient is the exact distance gradient.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+N_FEATURES = 7
+"""Channels of :meth:`BodySDF.features`: d, n (3), r (3)."""
+
+_K: dict = {}
+
+
+def _kernel():
+    if not _K:
+        import warp as wp
+
+        wp.config.quiet = True
+        from ..io.native import quiet_native_stderr
+
+        with quiet_native_stderr():
+            wp.init()
+
+        @wp.kernel
+        def closest(mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), max_dist: float,
+                    face: wp.array(dtype=wp.int32), uv: wp.array(dtype=wp.vec2), sign: wp.array(dtype=wp.float32)):
+            tid = wp.tid()
+            q = wp.mesh_query_point(mesh, pts[tid], max_dist)
+            if q.result:
+                face[tid] = q.face
+                uv[tid] = wp.vec2(q.u, q.v)
+                sign[tid] = q.sign
+            else:
+                face[tid] = -1
+                sign[tid] = 1.0
+
+        _K.update(wp=wp, closest=closest)
+    return _K
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (V, 3)."""
+    v = np.asarray(vertices, np.float64)
+    fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, faces[:, k], fn)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+class BodySDF:
+    """One posed body: vertices (V, 3) camera frame, faces (F, 3), canonical (V, 3) rest-pose
+    coordinates of every vertex. ``max_dist`` (m) bounds the search; points farther from the
+    body count as outside at distance ``max_dist`` (no body part is thicker than 2 x 0.25 m)."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, canonical: np.ndarray, max_dist: float = 0.25) -> None:
+        k = _kernel()
+        wp = k["wp"]
+        self.vertices = np.ascontiguousarray(vertices, np.float32)
+        self.faces = np.ascontiguousarray(faces, np.int32)
+        self.normals = vertex_normals(self.vertices, self.faces).astype(np.float32)
+        self.canonical = np.ascontiguousarray(canonical, np.float32)
+        self.max_dist = float(max_dist)
+        self._v = wp.array(self.vertices, dtype=wp.vec3)
+        self._f = wp.array(self.faces.ravel(), dtype=wp.int32)
+        self.mesh = wp.Mesh(points=self._v, indices=self._f)
+
+    def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """points (N, 3) -> (closest point (N, 3), normal (N, 3), canonical (N, 3), sign (N,),
+        hit (N,) bool); points beyond max_dist get their own position, a zero normal, zero
+        canonical coordinates, sign +1 and hit False."""
+        k = _kernel()
+        wp = k["wp"]
+        n = len(points)
+        face = wp.zeros(n, dtype=wp.int32)
+        uv = wp.zeros(n, dtype=wp.vec2)
+        sign = wp.zeros(n, dtype=wp.float32)
+        p = np.ascontiguousarray(points, np.float32)
+        wp.launch(k["closest"], dim=n, inputs=[self.mesh.id, wp.array(p, dtype=wp.vec3), self.max_dist, face, uv, sign])
+        f, uv, s = face.numpy(), uv.numpy(), sign.numpy()
+        hit = f >= 0
+        tri = self.faces[np.where(hit, f, 0)]  # (N, 3)
+        w = np.stack([uv[:, 0], uv[:, 1], 1.0 - uv[:, 0] - uv[:, 1]], 1)[..., None]  # (N, 3, 1) barycentric
+
+        def interp(a: np.ndarray) -> np.ndarray:
+            return (a[tri] * w).sum(1)
+
+        c = np.where(hit[:, None], interp(self.vertices), p)
+        nrm = interp(self.normals)
+        nrm = np.where(hit[:, None], nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-9), 0.0)
+        can = np.where(hit[:, None], interp(self.canonical), 0.0)
+        return (c.astype(np.float32), nrm.astype(np.float32), can.astype(np.float32),
+                np.where(hit, s, 1.0).astype(np.float32), hit)
+
+    def features(self, points: torch.Tensor) -> torch.Tensor:
+        """Body features at points (N, 3) -> (N, 7): [d, n, r]; d is differentiable in points."""
+        c, nrm, can, s, hit = self.closest(points.detach().cpu().numpy())
+        dev, dt = points.device, points.dtype
+        c_t = torch.from_numpy(c).to(dev, dt)
+        s_t = torch.from_numpy(s).to(dev, dt)
+        far = torch.from_numpy(~hit).to(dev)
+        n_t = torch.from_numpy(nrm).to(dev, dt)
+        off = points - c_t
+        dist = off.norm(dim=-1)
+        # on (or within 0.1 mm of) the surface |x - c| has no gradient: use the tangent plane
+        d = torch.where(dist > 1e-4, s_t * dist.clamp(min=1e-9), (off * n_t).sum(-1))
+        d = torch.where(far, torch.full_like(d, self.max_dist), d.clamp(-self.max_dist, self.max_dist))
+        return torch.cat([d[:, None], n_t, torch.from_numpy(can).to(dev, dt)], dim=1)
+
+
+def body_sdf(body, params, depth_normalise: bool = True) -> BodySDF:
+    """The BodySDF of a BodyParams (``body`` an :class:`~phorhum_cli.body.model.AnnyBody`).
+
+    ``depth_normalise`` scales the body about the camera centre so that its placement is at
+    camera.SUBJECT_DISTANCE, the way training normalises every example
+    (``train.data.depth_scale``): the distance of a person from one photo is ambiguous with
+    their size, and the network reconstructs everyone "as if at 2.8 m"."""
+    from .. import camera
+
+    v = body.mesh(params)
+    if depth_normalise:
+        z = float(np.asarray(params.translation)[2])
+        if z > 0.5:
+            v = v * (camera.SUBJECT_DISTANCE / z)
+    return BodySDF(v, body.faces, canonical_coordinates(body))
+
+
+def canonical_coordinates(body) -> np.ndarray:
+    """(V, 3) rest-pose (A-pose) vertices of the mean-shape body, centred, metres (cached)."""
+    if getattr(body, "_canonical", None) is None:
+        from .params import BodyParams
+
+        v = body.mesh(BodyParams(phenotype={}, bone_rotvecs={}, rotation=np.eye(3), translation=np.zeros(3)))
+        body._canonical = (v - 0.5 * (v.min(0) + v.max(0))).astype(np.float32)
+    return body._canonical

@@ -1,0 +1,82 @@
+"""Body-conditioned field (ModelConfig.prior = 'body'): d_body + f, on an analytic sphere 'body'."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from phorhum_cli import camera
+from phorhum_cli.body.field import BodySDF
+from phorhum_cli.config import ModelConfig
+from phorhum_cli.errors import ConfigError
+from phorhum_cli.model.phorhum import build_model, grow_from
+
+R = 0.4
+CENTRE = np.array(camera.BOX_CENTER)
+
+
+@pytest.fixture(scope="module")
+def sphere_body() -> BodySDF:
+    s = trimesh.creation.icosphere(subdivisions=4, radius=R)
+    return BodySDF(s.vertices + CENTRE, s.faces, canonical=s.vertices, max_dist=0.25)
+
+
+def _pts(n=400, seed=0):
+    g = np.random.default_rng(seed)
+    d = g.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = g.uniform(0.2, 0.6, (n, 1))
+    return torch.tensor(CENTRE + d * r, dtype=torch.float32)
+
+
+def test_body_features_are_a_sphere_sdf(sphere_body):
+    p = _pts().requires_grad_(True)
+    f = sphere_body.features(p)
+    true = (p - torch.tensor(CENTRE, dtype=torch.float32)).norm(dim=1) - R
+    assert float((f[:, 0] - true).abs().max()) < 2e-3  # icosphere facets: < 2 mm from the sphere
+    (g,) = torch.autograd.grad(f[:, 0].sum(), p)
+    radial = (p - torch.tensor(CENTRE, dtype=torch.float32)) / (p - torch.tensor(CENTRE, dtype=torch.float32)).norm(dim=1, keepdim=True)
+    assert float((g * radial).sum(1).min()) > 0.99  # the distance gradient points outward
+    assert float((f[:, 1:4] * radial).sum(1).min()) > 0.98  # body normal at the nearest point
+    far = torch.tensor(CENTRE + [[0.0, 0.0, 0.8]], dtype=torch.float32)
+    assert float(sphere_body.features(far)[0, 0]) == pytest.approx(0.25)  # clamped, outside
+
+
+def test_ellipsoid_checkpoint_grows_into_body_prior(sphere_body):
+    """--init from a body-free network: its albedo is kept exactly, its SDF starts as d_body."""
+    torch.manual_seed(0)
+    old = build_model(ModelConfig.tiny())
+    new = build_model(dataclasses.replace(ModelConfig.tiny(), prior="body"))
+    grown = grow_from(new, old.state_dict())
+    assert "field.layers.0.weight" in grown
+    img = torch.rand(1, 3, 32, 32)
+    e_old, e_new = old.encode(img), new.encode(img)
+    e_new.body = [sphere_body]
+    p = _pts(200)[None]
+    _, a_old = old.query(e_old, p)
+    d_new, a_new = new.query(e_new, p)
+    assert float((a_old - a_new).abs().max()) < 1e-5
+    d_body = sphere_body.features(p[0])[:, 0]
+    assert float((d_new[0] - d_body).abs().max()) < 0.01  # the reset SDF head adds ~1e-3 noise
+
+
+def test_body_prior_needs_a_body():
+    m = build_model(dataclasses.replace(ModelConfig.tiny(), prior="body"))
+    enc = m.encode(torch.rand(1, 3, 32, 32))
+    with pytest.raises(ConfigError, match="fitted body"):
+        m.query(enc, _pts(3)[None])
+    with pytest.raises(ConfigError):
+        ModelConfig(prior="capsule")
+
+
+def test_body_prior_checkpoint_round_trip(tmp_path):
+    from phorhum_cli.io.checkpoints import load_model, save_model
+
+    cfg = ModelConfig.small_body()
+    assert cfg.prior == "body" and cfg.name == "small-body"
+    tiny = dataclasses.replace(ModelConfig.tiny(), prior="body")
+    save_model(build_model(tiny), tmp_path / "b.safetensors")
+    assert load_model(tmp_path / "b.safetensors").cfg == tiny
