@@ -47,6 +47,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/reconstruct.py
 	$(BIN)/python benchmarks/synth.py
 	$(BIN)/python benchmarks/train.py
+	$(BIN)/python benchmarks/fit.py
 
 clean-venv:
 	rm -rf $(VENV)

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from .config import MeshConfig
-from .errors import OutputError
+from .errors import OutputError, PhorhumError
 from .io.atomic import staged_dir
 
 log = logging.getLogger(__name__)
@@ -211,6 +211,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         crop = image
     body_fit = None
     body_field = None
+    fallback = False
     if model.cfg.prior == "body":  # fit the Anny body first: the network reconstructs around it
         from .body.field import body_sdf
         from .body.model import get_body
@@ -225,15 +226,29 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         body_field = body_sdf(body_model, fit.params)
         fit_s = time.perf_counter() - t_fit
         if not fit.converged:
-            log.warning("%s: the body fit did not converge (mean keypoint residual %.1f px); the reconstruction "
-                        "follows a poorly fitted body", image_path, fit.mean_residual_px)
+            # A badly fitted body would drag the surface with it: fall back to the body-free
+            # network (shipped beside the body one), or stop when there is none.
+            from .io.checkpoints import BODY_FREE_WEIGHTS
+
+            if not BODY_FREE_WEIGHTS.exists():
+                raise PhorhumError(f"{image_path}: the body fit did not converge (mean keypoint residual "
+                                   f"{fit.mean_residual_px:.1f} px) and no body-free network is installed; "
+                                   "pass a photo where the whole person is clearly visible")
+            log.warning("%s: the body fit did not converge (mean keypoint residual %.1f px); reconstructing "
+                        "with the body-free network %s instead", image_path, fit.mean_residual_px,
+                        BODY_FREE_WEIGHTS.name)
+            model = load_model(BODY_FREE_WEIGHTS, dev)
+            checkpoint = BODY_FREE_WEIGHTS  # what bake / relight must reload for this result
+            fallback = True
+            body_fit = body_field = None
+            if crop_info is not None and model.cfg.input_matte != crop_info["matte"]:
+                crop, crop_info = find_person_crop(image, name=str(image_path), matte=model.cfg.input_matte)
     if crop_info is not None:
         crop_info.pop("mask", None)
     rec = reconstruct_image(model, crop, mesh_cfg, dev, progress, body=body_field)
-    if body_fit is not None:
+    if model.cfg.prior == "body" or fallback:
         rec.timings["body_fit_s"] = fit_s
     if len(rec.faces) == 0:
-        from .errors import PhorhumError
         raise PhorhumError(f"{image_path}: the network found no surface in the volume; "
                            "check that the photo shows a person (or try without --no-detect)")
 
@@ -265,6 +280,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         record = {"format": RESULT_FORMAT, "image": str(image_path),
                   "checkpoint": None if checkpoint is None else str(checkpoint),
                   "resolution": resolution, "files": files, "crop": crop_info,
+                  "prior": model.cfg.prior + (" (fallback: the body fit did not converge)" if fallback else ""),
                   "upright_offset": [float(v) for v in offset],
                   "upright_note": "meshes are Y-up: upright = diag(1,-1,-1) @ camera + offset; surface.npz is in the camera frame",
                   "timings": rec.timings, "stats": rec.stats}

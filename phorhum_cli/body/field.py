@@ -146,3 +146,20 @@ def canonical_coordinates(body) -> np.ndarray:
         v = body.mesh(BodyParams(phenotype={}, bone_rotvecs={}, rotation=np.eye(3), translation=np.zeros(3)))
         body._canonical = (v - 0.5 * (v.min(0) + v.max(0))).astype(np.float32)
     return body._canonical
+
+
+def body_sdf_of_result(result_dir) -> BodySDF:
+    """The BodySDF a body-prior reconstruction in ``result_dir`` was made around (its body.json),
+    in the frame of its surface.npz; MeshError if the result has no body."""
+    from pathlib import Path
+
+    from ..errors import MeshError
+    from .model import get_body
+    from .params import read_body
+
+    path = Path(result_dir) / "body.json"
+    if not path.exists():
+        raise MeshError(f"{result_dir} has no body.json, but its network reconstructs around a fitted body; "
+                        "re-run `phorhum reconstruct` (or `phorhum fit IMAGE -o` its parent folder)")
+    params, _ = read_body(path)
+    return body_sdf(get_body(), params)

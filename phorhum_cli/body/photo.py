@@ -91,12 +91,12 @@ def overlay_image(body: AnnyBody, pf: PhotoFit) -> np.ndarray:
 
     from .. import camera
 
+    from ..render.mesh_render import render_mesh
+
     S = pf.crop.shape[0]
     v = body.mesh(pf.fit.params)
-    uv = (camera.project_np(v) + 1.0) * 0.5 * S
-    tris = np.round(uv[body.faces] * 4).astype(np.int32)  # (F, 3, 2), 2 fractional bits
-    sil = np.zeros((S, S), np.uint8)
-    cv2.fillPoly(sil, list(tris), 255, lineType=cv2.LINE_8, shift=2)
+    _, hit = render_mesh(v, body.faces, np.ones((len(v), 1), np.float32), S, S)  # Embree silhouette
+    sil = hit.astype(np.uint8) * 255
     out = pf.crop.astype(np.float32)
     a = (sil > 0)[..., None] * 0.45
     out = out * (1 - a) + np.array([60, 120, 255], np.float32) * a

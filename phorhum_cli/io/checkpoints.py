@@ -17,7 +17,13 @@ from ..errors import CheckpointError, ConfigError
 from .atomic import mkstemp
 
 FORMAT = "phorhum/1"
-DEFAULT_WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "phorhum-small.safetensors"
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+BODY_FREE_WEIGHTS = WEIGHTS_DIR / "phorhum-small.safetensors"
+"""The shipped body-free network (ellipsoid prior): the fallback when a body fit fails."""
+BODY_WEIGHTS = WEIGHTS_DIR / "phorhum-small-body.safetensors"
+"""The shipped body-conditioned network, when there is one."""
+DEFAULT_WEIGHTS = BODY_WEIGHTS if BODY_WEIGHTS.exists() else BODY_FREE_WEIGHTS
+"""What every command loads without --checkpoint (README "Status" says which and why)."""
 
 
 def atomic_save_tensors(tensors: dict[str, torch.Tensor], path: Path, metadata: dict[str, str]) -> None:

@@ -62,6 +62,8 @@ class ImplicitField(nn.Module):
         nn.init.normal_(self.out.weight, 0.0, 1e-3)
         nn.init.zeros_(self.out.bias)
         self.register_buffer("axes", torch.tensor(cfg.prior_axes, dtype=torch.float32), persistent=False)
+        self.residual_scale = 1.0
+        """1: the SDF is prior + f; 0: the prior alone (evaluation of what f adds; not saved)."""
 
     def forward(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
                 center: torch.Tensor, body: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -87,6 +89,6 @@ class ImplicitField(nn.Module):
         else:
             q = (x_metric - center) / self.axes
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
-        sdf = o[:, 0] + prior
+        sdf = self.residual_scale * o[:, 0] + prior
         albedo = torch.sigmoid(o[:, 1:])
         return sdf, albedo

@@ -195,8 +195,10 @@ def _white_mtl(mtl: bytes) -> bytes:
     return ("\n".join(out) + "\n").encode()
 
 
-def model_albedo_fn(model, image_rgb: np.ndarray, device) -> AlbedoFn:
-    """Encode ``image_rgb`` (S, S, 3) uint8 once; return points (N, 3) -> albedo (N, 3)."""
+def model_albedo_fn(model, image_rgb: np.ndarray, device, body=None) -> AlbedoFn:
+    """Encode ``image_rgb`` (S, S, 3) uint8 once; return points (N, 3) -> albedo (N, 3).
+
+    ``body``: the result's fitted body (BodySDF), which a body-prior network needs."""
     import torch
 
     from ..io.images import square_resize
@@ -206,6 +208,8 @@ def model_albedo_fn(model, image_rgb: np.ndarray, device) -> AlbedoFn:
     x = torch.from_numpy(img).float().div(255.0).permute(2, 0, 1)[None].to(device)  # (1, 3, S, S)
     with torch.no_grad():
         enc = model.encode(x)
+    if body is not None:
+        enc.body = [body]
 
     def fn(points: np.ndarray) -> np.ndarray:
         with torch.no_grad():
@@ -281,7 +285,12 @@ def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", prog
     fn = None
     if model is not None:
         model = model.to(device).eval()
-        fn = model_albedo_fn(model, load_image(result_dir / "input.png"), device)
+        body = None
+        if getattr(model.cfg, "prior", "ellipsoid") == "body":
+            from ..body.field import body_sdf_of_result
+
+            body = body_sdf_of_result(result_dir)
+        fn = model_albedo_fn(model, load_image(result_dir / "input.png"), device, body)
     baked = bake_albedo(surf["vertices"], surf["faces"], size=size, albedo_fn=fn,
                         vertex_albedo=surf.get("albedo"), normals=surf.get("normals"),
                         max_faces=max_faces, progress=progress)

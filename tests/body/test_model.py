@@ -39,3 +39,22 @@ def test_placement_and_keypoints(body):
     assert nose[2] < ls[2]  # the nose is nearer the camera than the shoulders
     v = body.mesh(p)
     assert abs(v[:, 2].mean() - 2.8) < 0.2  # Anny's origin is near, not at, the body's centre
+
+
+def test_body_features_are_pose_independent(body):
+    """The same body point has the same rest-pose coordinate under two poses."""
+    from phorhum_cli.body.field import BodySDF, canonical_coordinates, vertex_normals
+
+    can = canonical_coordinates(body)
+    idx = np.arange(0, body.n_vertices, 997)
+    got = []
+    for rv in ({}, {"upperarm01.L": [-0.6, 0.8, 0.0], "lowerarm01.L": [-1.2, 0, 0], "upperleg01.R": [0.5, 0, 0]}):
+        v = body.mesh(BodyParams(phenotype={}, bone_rotvecs=rv))
+        n = vertex_normals(v, body.faces)
+        f = BodySDF(v, body.faces, can).features(torch.tensor(v[idx] + 0.003 * n[idx], dtype=torch.float32))
+        assert float(f[:, 0].abs().max()) < 0.0035  # 3 mm outside the surface
+        got.append(f[:, 4:7].numpy())
+    err = np.linalg.norm(got[0] - got[1], axis=1)
+    # where a bent limb brings another body part within 3 mm (elbow crease) the nearest point moves
+    assert np.median(err) < 1e-4 and np.percentile(err, 90) < 0.002
+    assert np.median(np.linalg.norm(got[0] - can[idx], axis=1)) < 0.002

@@ -85,3 +85,31 @@ def test_bad_input(tmp_path, case):
     assert r.returncode == 2
     assert r.stderr.startswith("error:") and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "out" / img.stem).exists()
+
+
+def test_reconstruct_with_body_prior(tmp_path):
+    """A body-prior network reconstructs around the body it fits: with an untrained (near-zero)
+    residual the mesh is the fitted body, written beside it (body.glb overlays mesh_albedo.glb)."""
+    import dataclasses
+
+    import torch
+
+    from phorhum_cli.config import ModelConfig
+    from phorhum_cli.io.checkpoints import save_model
+    from phorhum_cli.model.phorhum import build_model
+
+    torch.manual_seed(0)
+    ck = tmp_path / "tiny-body.safetensors"
+    save_model(build_model(dataclasses.replace(ModelConfig.tiny(), prior="body")), ck)
+    r = run("reconstruct", EXAMPLES / "pifu_ryota.png", "-c", ck, "-r", "64", "-o", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    d = tmp_path / "out" / "pifu_ryota"
+    res = json.loads((d / "result.json").read_text())
+    assert res["files"]["body"] == "body.json" and res["timings"]["body_fit_s"] > 0
+    mesh = trimesh.load(d / "mesh_albedo.glb", force="mesh")
+    body = trimesh.load(d / "body.glb", force="mesh")
+    assert abs(mesh.extents[1] - body.extents[1]) < 0.05 * body.extents[1]
+    from phorhum_cli.geometry.meshquery import MeshQuery
+
+    dist, _ = MeshQuery(body.vertices, body.faces, winding=False).closest(mesh.vertices)
+    assert float(np.median(dist)) < 0.02  # 64^3 marching cubes on a 2.2 m box: cells of ~3 cm

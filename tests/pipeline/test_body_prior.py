@@ -1,0 +1,84 @@
+"""reconstruct with a body-prior network: the fitted body carries the shape; a failed fit falls
+back to the body-free network (or stops when there is none)."""
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from phorhum_cli.config import ModelConfig
+from phorhum_cli.errors import PhorhumError
+from phorhum_cli.io.checkpoints import save_model
+from phorhum_cli.model.phorhum import build_model
+
+PHOTO = Path(__file__).resolve().parents[2] / "examples" / "pifu_ryota.png"
+
+
+@pytest.fixture(scope="module")
+def body_ckpt(tmp_path_factory):
+    torch.manual_seed(0)
+    p = tmp_path_factory.mktemp("ck") / "tiny-body.safetensors"
+    save_model(build_model(dataclasses.replace(ModelConfig.tiny(), prior="body")), p)
+    return p
+
+
+@pytest.fixture()
+def failing_fit(monkeypatch):
+    """Every body fit reports that it did not converge."""
+    from phorhum_cli.body import photo
+
+    real = photo.fit_crop
+
+    def fit_crop(*a, **k):
+        fit, lm, t = real(*a, **k)
+        fit.converged = False
+        return fit, lm, t
+
+    monkeypatch.setattr(photo, "fit_crop", fit_crop)
+
+
+def test_residual_off_gives_the_body(body_ckpt, tmp_path, monkeypatch):
+    """With f's output forced to zero the mesh is the fitted body's surface (median 1 cm at 64^3)."""
+    import trimesh
+
+    from phorhum_cli.geometry.meshquery import MeshQuery
+    from phorhum_cli.io.checkpoints import load_model
+    from phorhum_cli.pipeline import reconstruct
+
+    model = load_model(body_ckpt)
+    model.field.residual_scale = 0.0
+    rec = reconstruct(PHOTO, tmp_path, checkpoint=body_ckpt, resolution=64, model=model)
+    d = Path(rec["out_dir"])
+    assert rec["prior"] == "body"
+    body = trimesh.load(d / "body.glb", force="mesh")
+    surf = np.load(d / "surface.npz")
+    mesh = trimesh.load(d / "mesh_albedo.glb", force="mesh")
+    dist, _ = MeshQuery(body.vertices, body.faces, winding=False).closest(mesh.vertices)
+    assert float(np.median(dist)) < 0.01 and float(np.percentile(dist, 95)) < 0.03
+    assert len(surf["vertices"]) == len(mesh.vertices)
+
+
+def test_failed_fit_falls_back_to_body_free(body_ckpt, tmp_path, failing_fit, caplog):
+    from phorhum_cli.io.checkpoints import BODY_FREE_WEIGHTS
+    from phorhum_cli.pipeline import reconstruct
+
+    rec = reconstruct(PHOTO, tmp_path, checkpoint=body_ckpt, resolution=32)
+    assert rec["prior"].startswith("ellipsoid (fallback")
+    assert rec["checkpoint"] == str(BODY_FREE_WEIGHTS)
+    assert not (Path(rec["out_dir"]) / "body.json").exists()
+    assert "did not converge" in caplog.text
+    assert json.loads((Path(rec["out_dir"]) / "result.json").read_text())["prior"] == rec["prior"]
+
+
+def test_failed_fit_without_fallback_stops(body_ckpt, tmp_path, failing_fit, monkeypatch):
+    from phorhum_cli.io import checkpoints
+    from phorhum_cli.pipeline import reconstruct
+
+    monkeypatch.setattr(checkpoints, "BODY_FREE_WEIGHTS", tmp_path / "none.safetensors")
+    with pytest.raises(PhorhumError, match="did not converge"):
+        reconstruct(PHOTO, tmp_path / "out", checkpoint=body_ckpt, resolution=32)
+    assert not (tmp_path / "out" / "pifu_ryota").exists()
