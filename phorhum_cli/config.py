@@ -85,6 +85,10 @@ class ModelConfig:
     body, :mod:`phorhum_cli.body.field`) and only has to learn clothing and hair around it."""
     body_pe_freqs: int = 4
     """Octaves of the Fourier encoding of the rest-pose body coordinates (prior ``body``)."""
+    body_residual: float = 0.2
+    """Prior ``body``: bound (m) of f's SDF residual, r * tanh(f / r). Clothing and hair lie
+    within ~20 cm of the body; the bound keeps every point farther than that outside (no
+    floaters behind or beside the person, whatever f does far from its training samples)."""
     input_matte: bool = True
     """The network sees the person on a white background: training replaces the render's
     background using its mask, and ``reconstruct`` mattes the photo with the detector's

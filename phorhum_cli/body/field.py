@@ -64,9 +64,10 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 class BodySDF:
     """One posed body: vertices (V, 3) camera frame, faces (F, 3), canonical (V, 3) rest-pose
     coordinates of every vertex. ``max_dist`` (m) bounds the search; points farther from the
-    body count as outside at distance ``max_dist`` (no body part is thicker than 2 x 0.25 m)."""
+    body count as outside at distance ``max_dist`` (no body part is thicker than 2 x 0.3 m; with
+    the network's residual bounded by ModelConfig.body_residual < max_dist, they stay outside)."""
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, canonical: np.ndarray, max_dist: float = 0.25) -> None:
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, canonical: np.ndarray, max_dist: float = 0.3) -> None:
         k = _kernel()
         wp = k["wp"]
         self.vertices = np.ascontiguousarray(vertices, np.float32)

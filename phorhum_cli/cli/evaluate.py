@@ -25,6 +25,8 @@ def evaluate(
     points: int = typer.Option(100_000, "--points", help="Surface samples per mesh for Chamfer and NC."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default: eval/<dataset or scan name>)."),
     feature_interp: Optional[str] = typer.Option(None, "--feature-interp", help="Read the checkpoints' pixel-aligned features with bilinear or bicubic interpolation instead of the mode their config stores (same weights)."),
+    body: str = typer.Option("fit", "--body", help="Body-prior networks: 'fit' the body to each picture (as reconstruct does) or use the example's 'true' body."),
+    residual: bool = typer.Option(True, "--residual/--no-residual", help="--no-residual: switch f's SDF output off (a body-prior network then gives the fitted body alone)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing results.json / results.md."),
 ) -> None:
@@ -50,7 +52,12 @@ def evaluate(
         raise ConfigError(f"--render-size {render_size} must be >= 16")
     if feature_interp is not None and feature_interp not in FEATURE_INTERPS:
         raise ConfigError(f"--feature-interp {feature_interp!r}: choose one of {', '.join(FEATURE_INTERPS)}")
-    settings = runner.EvalSettings(resolution=resolution, n_points=points, feature_interp=feature_interp)
+    if body not in ("fit", "true"):
+        from ..errors import ConfigError
+
+        raise ConfigError(f"--body {body!r} must be 'fit' or 'true'")
+    settings = runner.EvalSettings(resolution=resolution, n_points=points, feature_interp=feature_interp,
+                                   body=body, residual=residual)
     runner.MeshConfig(resolution=resolution)  # validate before loading anything
     dev = resolve_device(device)
     if data is not None:

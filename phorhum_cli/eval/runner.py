@@ -29,7 +29,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from ..config import MeshConfig
-from ..errors import DatasetError, OutputError
+from ..errors import ConfigError, DatasetError, OutputError
 from . import metrics as M
 from .icp import icp_similarity
 
@@ -82,6 +82,13 @@ class EvalSettings:
     feature_interp: str | None = None
     """Read every checkpoint's features with this interpolation ("bilinear" | "bicubic")
     instead of the one its config stores (None: as stored). Same weights either way."""
+    body: str = "fit"
+    """Body-prior networks: ``fit`` the body to each example's picture as ``reconstruct`` does
+    (MediaPipe landmarks and mask on the 512² crop, then the fitter), or use the example's
+    ``true`` body (an upper bound: a perfect fitter)."""
+    residual: bool = True
+    """False: switch f's SDF output off, so a body-prior network's surface is the body alone
+    (the 'fitted body alone' row: what the network adds to the body)."""
 
 
 # ------------------------------------------------------------------------------- test sets
@@ -171,6 +178,26 @@ def _image_scores(prefix: str, gt: dict, rec: dict, mask: np.ndarray, keys: Iter
     return out
 
 
+def example_body(ex: Example, how: str = "fit", device="cpu"):
+    """The BodySDF a body-prior network reconstructs ``ex`` around: fitted to its picture like a
+    photo's (``fit``) or its true body (``true``), depth-normalised either way."""
+    import cv2
+
+    from ..body.field import body_sdf
+    from ..body.model import get_body
+    from ..body.params import body_of_example
+    from ..body.photo import fit_crop
+
+    body = get_body(device)
+    if how == "true":
+        return body_sdf(body, body_of_example(ex.meta))
+    if how != "fit":
+        raise ConfigError(f"body {how!r} must be 'fit' or 'true'")
+    img = cv2.resize(ex.image, (512, 512), interpolation=cv2.INTER_LINEAR)
+    fit, _, _ = fit_crop(body, img, None, ex.name)
+    return body_sdf(body, fit.params)
+
+
 def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
                      progress: ProgressFn | None = None, reconstruct=None) -> tuple[dict, dict]:
     """Reconstruct and score one example.
@@ -188,7 +215,13 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     net_in = ex.image
     if getattr(getattr(model, "cfg", None), "input_matte", False):
         net_in = np.where(ex.mask.astype(bool)[..., None], ex.image, np.uint8(255))
-    rec = run(model, net_in, MeshConfig(resolution=settings.resolution), device)
+    kw = {}
+    if getattr(getattr(model, "cfg", None), "prior", "ellipsoid") == "body":
+        kw["body"] = example_body(ex, settings.body, device)
+    model_field = getattr(model, "field", None)
+    if model_field is not None:
+        model_field.residual_scale = 1.0 if settings.residual else 0.0
+    rec = run(model, net_in, MeshConfig(resolution=settings.resolution), device, **kw)
     gt_mesh = _mesh(ex.vertices, ex.faces)
     gt_normals = np.asarray(gt_mesh.vertex_normals, np.float32)
     gt_alb = ex.mesh_albedo.astype(np.float32) / 255.0

@@ -84,11 +84,14 @@ class ImplicitField(nn.Module):
         # The ellipsoid prior is an additive, analytic term: the network learns the residual.
         # (|q| - 1) * min(axes) with q = (x - c) / axes: a smooth approximation of the
         # ellipsoid's SDF, exact on its surface and within a factor max/min of it elsewhere.
+        res = o[:, 0]
         if self.cfg.prior == "body":
             prior = body[:, 0]  # signed distance to the fitted body (m)
+            r = self.cfg.body_residual
+            res = r * torch.tanh(res / r)
         else:
             q = (x_metric - center) / self.axes
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
-        sdf = self.residual_scale * o[:, 0] + prior
+        sdf = self.residual_scale * res + prior
         albedo = torch.sigmoid(o[:, 1:])
         return sdf, albedo

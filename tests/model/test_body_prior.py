@@ -21,7 +21,7 @@ CENTRE = np.array(camera.BOX_CENTER)
 @pytest.fixture(scope="module")
 def sphere_body() -> BodySDF:
     s = trimesh.creation.icosphere(subdivisions=4, radius=R)
-    return BodySDF(s.vertices + CENTRE, s.faces, canonical=s.vertices, max_dist=0.25)
+    return BodySDF(s.vertices + CENTRE, s.faces, canonical=s.vertices, max_dist=0.3)
 
 
 def _pts(n=400, seed=0):
@@ -41,8 +41,8 @@ def test_body_features_are_a_sphere_sdf(sphere_body):
     radial = (p - torch.tensor(CENTRE, dtype=torch.float32)) / (p - torch.tensor(CENTRE, dtype=torch.float32)).norm(dim=1, keepdim=True)
     assert float((g * radial).sum(1).min()) > 0.99  # the distance gradient points outward
     assert float((f[:, 1:4] * radial).sum(1).min()) > 0.98  # body normal at the nearest point
-    far = torch.tensor(CENTRE + [[0.0, 0.0, 0.8]], dtype=torch.float32)
-    assert float(sphere_body.features(far)[0, 0]) == pytest.approx(0.25)  # clamped, outside
+    far = torch.tensor(CENTRE + [[0.0, 0.0, 0.9]], dtype=torch.float32)
+    assert float(sphere_body.features(far)[0, 0]) == pytest.approx(0.3)  # clamped, outside
 
 
 def test_ellipsoid_checkpoint_grows_into_body_prior(sphere_body):
