@@ -2,6 +2,8 @@
 from the camera and from the side (turned 90 degrees about its vertical axis), one row each.
 
 Run: .venv/bin/python examples/make_fit_pictures.py OUT.png RESULT_DIR...
+     .venv/bin/python examples/make_fit_pictures.py --generated OUT.png DATASET INDEX...
+(the second form fits generated examples and shows the true body beside each fit).
 """
 from __future__ import annotations
 
@@ -28,12 +30,37 @@ def side_views(vertices: np.ndarray, faces: np.ndarray, size: int = 384) -> list
     return out
 
 
+def generated(out: Path, data: Path, indices: list[int]) -> None:
+    import cv2
+    from PIL import Image
+
+    from phorhum_cli.body.model import get_body
+    from phorhum_cli.body.params import body_of_example
+    from phorhum_cli.body.photo import PhotoFit, fit_crop, overlay_image
+    from phorhum_cli.synth.dataset import load_example
+
+    body = get_body()
+    files = sorted(data.glob("shard-*/ex-*.npz"))
+    rows = []
+    for i in indices:
+        ex = load_example(files[i])
+        img = cv2.resize(ex["image"], (512, 512))
+        fit, lm, _ = fit_crop(body, img)
+        ov = cv2.resize(overlay_image(body, PhotoFit(fit, lm, img, {}, {})), (384, 384))
+        t, f = side_views(body.mesh(body_of_example(ex["meta"])), body.faces), side_views(body.mesh(fit.params), body.faces)
+        rows.append(np.concatenate([ov, t[0], f[0], t[1], f[1]], axis=1))
+    Image.fromarray(np.concatenate(rows, axis=0)).save(out)
+    print(out)
+
+
 def main() -> None:
     from PIL import Image
 
     from phorhum_cli.body import read_body
     from phorhum_cli.body.model import get_body
 
+    if sys.argv[1] == "--generated":
+        return generated(Path(sys.argv[2]), Path(sys.argv[3]), [int(a) for a in sys.argv[4:]])
     out, dirs = Path(sys.argv[1]), [Path(d) for d in sys.argv[2:]]
     body = get_body()
     rows = []

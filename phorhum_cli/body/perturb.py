@@ -17,17 +17,21 @@ from .fit import FIT_BONES
 from .params import BodyParams
 
 BONE_SIGMA: dict[str, float] = {
-    "spine03": 0.08, "spine01": 0.08, "neck01": 0.1, "head": 0.15,
-    "upperarm01.L": 0.2, "upperarm01.R": 0.2, "lowerarm01.L": 0.25, "lowerarm01.R": 0.25,
-    "upperleg01.L": 0.12, "upperleg01.R": 0.12, "lowerleg01.L": 0.12, "lowerleg01.R": 0.12,
-    "foot.L": 0.15, "foot.R": 0.15}
-"""Radians, per axis, of the Gaussian added to each bone's rotation vector."""
+    "spine03": 0.10, "spine01": 0.05, "neck01": 0.09, "head": 0.13,
+    "upperarm01.L": 0.20, "upperarm01.R": 0.19, "lowerarm01.L": 0.21, "lowerarm01.R": 0.22,
+    "upperleg01.L": 0.16, "upperleg01.R": 0.12, "lowerleg01.L": 0.12, "lowerleg01.R": 0.11,
+    "foot.L": 0.09, "foot.R": 0.09}
+"""Radians, per axis, of the Gaussian added to each bone's rotation vector: the fitter's error
+spread (mean over the three axes of the per-axis standard deviation) on 60 generated test
+people (`benchmarks/fit.py`, eval/fit/results.json, 2026-12-14)."""
 
-PHENOTYPE_SIGMA: dict[str, float] = {"gender": 0.25, "muscle": 0.15, "weight": 0.15, "proportions": 0.12}
-"""Gaussian noise added to phenotype values (then clipped to [0, 1])."""
+PHENOTYPE_SIGMA: dict[str, float] = {"gender": 0.38, "muscle": 0.17, "weight": 0.17, "proportions": 0.16}
+"""Gaussian noise added to phenotype values (then clipped to [0, 1]): the fitter's error
+spread on the same people (gender is barely determined by landmarks and a mask)."""
 
-YAW_SIGMA = 0.08
-"""Radians of yaw error of the whole body about its vertical."""
+YAW_SIGMA = 0.13
+"""Radians of yaw error of the whole body about its vertical (the fitter's global rotation
+error: median 7.5 deg, mean 9 deg on the same people)."""
 
 
 def perturb_body(params: BodyParams, rng: np.random.Generator, scale: float = 1.0) -> BodyParams:

@@ -45,3 +45,24 @@ def test_unwritable_output_exits_2(tmp_path):
 def test_config_validation():
     with pytest.raises(ConfigError, match="views-per-subject"):
         SynthConfig(views_per_subject=0)
+
+
+def test_synth_runs_from_the_package_alone(tmp_path):
+    """From a clone with nothing beside it: the CC0 lighting set ships in the package, so
+    `phorhum synth --out DIR --count 4` writes four examples (each with its true body)."""
+    import json
+
+    from phorhum_cli.data import HDRI_DIR, SCENES_DIR
+
+    assert len(list(HDRI_DIR.glob("*.exr")) + list(HDRI_DIR.glob("*.hdr"))) == 14
+    assert len(list(SCENES_DIR.glob("*.jpg"))) == 3
+    out = tmp_path / "d"
+    r = subprocess.run([str(PHORHUM), "synth", "--out", str(out), "--count", "4", "--resolution", "32"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    files = sorted(out.glob("shard-*/ex-*.npz"))
+    assert len(files) == 4
+    from phorhum_cli.synth.dataset import load_example
+
+    meta = load_example(files[0])["meta"]
+    assert meta["body"]["format"] == "phorhum-body/1" and len(meta["body"]["bone_rotvecs"]) == 12

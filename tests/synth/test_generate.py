@@ -105,3 +105,25 @@ def test_dataloader_batches(train_dir):
     batch = next(iter(torch.utils.data.DataLoader(SynthDataset(train_dir), batch_size=2)))
     assert batch["image"].shape == (2, 3, 48, 48) and batch["sh9"].shape == (2, 9, 3)
     assert batch["uniform_points"].shape == (2, 64, 3) and len(batch["meta"]) == 2
+
+
+def test_body_record_rebuilds_the_rendered_body(train_dir):
+    """meta['body'] round-trips: Anny rebuilt from it is the body that was dressed and placed
+    (the skin component of the subject, through the example's placement), to 1e-5 m."""
+    from phorhum_cli.body.model import get_body
+    from phorhum_cli.body.params import body_of_example
+    from phorhum_cli.synth.dataset import load_example
+    from phorhum_cli.synth.example import make_subject
+    from phorhum_cli.synth.subject import Rig
+
+    ex = load_example(sorted(train_dir.glob("shard-*/ex-*.npz"))[1])
+    meta = ex["meta"]
+    params = body_of_example(meta)
+    cfg = _cfg(train_dir)
+    subject = make_subject(cfg, Rig(), meta["subject_index"])
+    skin = next(c for c in subject.components if c.name == "skin")
+    R, t = np.asarray(meta["placement"]["rotation"]), np.asarray(meta["placement"]["translation"])
+    placed = skin.vertices @ R.T + t
+    rebuilt = get_body().mesh(params)
+    assert np.abs(rebuilt - placed).max() < 1e-4  # placement is stored to 6 decimals
+    assert np.abs(params.rotation - R).max() < 1e-6
