@@ -61,8 +61,11 @@ class FitConfig:
     sigma_px: float = 6.0
     """Scale (crop pixels at 512) of the robust reprojection term."""
     w_kp2d: float = 1.0
-    w_kp3d: float = 0.3
-    """Weight of the world-landmark term."""
+    w_kp3d: float = 0.05
+    """Weight of the world-landmark term: a tie-breaker only. On the real photo pifu_ryota
+    MediaPipe's world landmarks put the hanging wrists 19 cm in front of the hips, and at 0.3
+    they pulled the arms forward (wrists 15 cm in front of the hips vs 3 cm without); on 60
+    generated people weights 0 / 0.3 / 1 gave PA-MPJPE 63 / 64 / 68 mm."""
     w_kp3d_legs: float = 0.2
     """Relative weight of knees, ankles and feet in it (arms 1, shoulders and hips 0.5, face 0.2)."""
     w_sil: float = 0.5
@@ -72,6 +75,8 @@ class FitConfig:
     w_hinge: float = 1.0
     w_upright: float = 0.5
     w_shape: float = 0.02
+    w_balance: float = 0.05
+    """Weight of the balance prior: (depth offset of the shoulders from the ankles / 10 cm)^2."""
     min_visibility: float = 0.5
     """Landmarks with a lower MediaPipe visibility are ignored."""
     hypotheses: bool = True
@@ -286,6 +291,14 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             e["shape"] = cfg.w_shape * (torch.sigmoid(phen_logit) - 0.5).pow(2).sum(1) * 10.0
         up = rotation()[:, :, 2]  # Anny +Z (up) in the camera frame; upright is -y
         e["upright"] = cfg.w_upright * (1.0 + up[:, 1]) * 10.0
+        if stage > 0:
+            # Balance: a standing person's shoulders are above their feet. Depth is what the
+            # photo does not show, and a real camera's pitch and focal length differ from
+            # phorhum's, which the fit would otherwise explain by leaning the body forward.
+            sh_i = [_K["left_shoulder"], _K["right_shoulder"]]
+            an_i = [_K["left_ankle"], _K["right_ankle"]]
+            lean = kps[:, sh_i, 2].mean(1) - kps[:, an_i, 2].mean(1)  # (B,) metres toward the camera
+            e["balance"] = cfg.w_balance * (lean / 0.1) ** 2
         return e
 
     stages = [([rot_delta, trans], cfg.steps[0]), ([rot_delta, trans, bones, phen_logit], cfg.steps[1]),

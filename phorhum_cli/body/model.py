@@ -157,21 +157,20 @@ class AnnyBody:
         Tw = (w[None, :, :, None, None] * T).sum(2)  # (B, V, 4, 4)
         return (Tw[..., :3, :3] @ rest_v[..., None])[..., 0] + Tw[..., :3, 3]
 
-    def mesh(self, params) -> np.ndarray:
-        """Camera-frame vertices (V, 3) float64 of a :class:`~phorhum_cli.body.params.BodyParams`."""
+    def posed(self, params) -> BodyOutput:
+        """The posed, placed body of a :class:`~phorhum_cli.body.params.BodyParams` (batch 1)."""
         with torch.no_grad():
-            out = self.forward(self.phenotype_tensor(params.phenotype), self.pose_matrices(params.bone_rotvecs),
-                               torch.as_tensor(params.rotation, dtype=torch.float32)[None],
-                               torch.as_tensor(params.translation, dtype=torch.float32)[None])
-        return out.vertices[0].double().cpu().numpy()
+            return self.forward(self.phenotype_tensor(params.phenotype), self.pose_matrices(params.bone_rotvecs),
+                                torch.as_tensor(np.asarray(params.rotation), dtype=torch.float32)[None],
+                                torch.as_tensor(np.asarray(params.translation), dtype=torch.float32)[None])
+
+    def mesh(self, params) -> np.ndarray:
+        """Camera-frame vertices (V, 3) float64 of a BodyParams."""
+        return self.posed(params).vertices[0].double().cpu().numpy()
 
     def keypoints(self, params) -> np.ndarray:
         """Camera-frame keypoints (K, 3) float64 of a BodyParams, in the order of KEYPOINTS."""
-        with torch.no_grad():
-            out = self.forward(self.phenotype_tensor(params.phenotype), self.pose_matrices(params.bone_rotvecs),
-                               torch.as_tensor(params.rotation, dtype=torch.float32)[None],
-                               torch.as_tensor(params.translation, dtype=torch.float32)[None])
-        return out.keypoints[0].double().cpu().numpy()
+        return self.posed(params).keypoints[0].double().cpu().numpy()
 
 
 def get_body(device: str | torch.device = "cpu") -> AnnyBody:
