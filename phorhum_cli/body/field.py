@@ -86,10 +86,16 @@ class BodySDF:
         k = _kernel()
         wp = k["wp"]
         n = len(points)
+        p = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
+        if n == 0:
+            z = np.zeros((0, 3), np.float32)
+            return z, z, z, np.zeros(0, np.float32), np.zeros(0, bool)
+        finite = np.isfinite(p).all(1)
+        if not finite.all():  # a ray that left the volume: never hand Warp's BVH a NaN
+            p = np.where(finite[:, None], p, np.float32(1e3))
         face = wp.zeros(n, dtype=wp.int32)
         uv = wp.zeros(n, dtype=wp.vec2)
         sign = wp.zeros(n, dtype=wp.float32)
-        p = np.ascontiguousarray(points, np.float32)
         wp.launch(k["closest"], dim=n, inputs=[self.mesh.id, wp.array(p, dtype=wp.vec3), self.max_dist, face, uv, sign])
         f, uv, s = face.numpy(), uv.numpy(), sign.numpy()
         hit = f >= 0
@@ -115,7 +121,9 @@ class BodySDF:
         far = torch.from_numpy(~hit).to(dev)
         n_t = torch.from_numpy(nrm).to(dev, dt)
         off = points - c_t
-        dist = off.norm(dim=-1)
+        # not off.norm(): its gradient at a zero offset (a far point, c = x) is NaN, and NaN
+        # survives torch.where into the sphere tracer's hits (grid_sample then crashes)
+        dist = ((off * off).sum(-1) + 1e-20).sqrt()
         # on (or within 0.1 mm of) the surface |x - c| has no gradient: use the tangent plane
         d = torch.where(dist > 1e-4, s_t * dist.clamp(min=1e-9), (off * n_t).sum(-1))
         d = torch.where(far, torch.full_like(d, self.max_dist), d.clamp(-self.max_dist, self.max_dist))
