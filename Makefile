@@ -21,6 +21,8 @@ $(STAMP): pyproject.toml
 	# folder, and add the few runtime packages it really imports.
 	$(BIN)/pip install -q --no-deps mediapipe==0.10.21
 	$(BIN)/pip install -q absl-py attrs flatbuffers 'protobuf<5' sentencepiece matplotlib
+	# LiteRT runs MediaPipe's person detector (group photos); ml_dtypes 0.6+ would pull numpy 2.
+	$(BIN)/pip install -q --no-deps ai-edge-litert==2.3.0 && $(BIN)/pip install -q backports.strenum 'ml_dtypes<0.6' tqdm
 	touch $(STAMP)
 
 venv: $(STAMP)

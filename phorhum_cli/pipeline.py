@@ -93,7 +93,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
             return model.query_sdf(enc, p)[0].float().cpu().numpy()
 
     mesh = extract_mesh(sdf, mesh_cfg, progress=progress)
-    mesh.vertices, mesh.faces = drop_floaters(mesh.vertices, mesh.faces)
+    mesh.vertices, mesh.faces = drop_floaters(mesh.vertices, mesh.faces, body=body)
     t2 = time.perf_counter()
     V = len(mesh.vertices)
     if V:
@@ -117,9 +117,11 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
     )
 
 
-def drop_floaters(vertices: np.ndarray, faces: np.ndarray, keep_fraction: float = 0.05
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Remove connected components smaller than ``keep_fraction`` of the largest one.
+def drop_floaters(vertices: np.ndarray, faces: np.ndarray, keep_fraction: float = 0.05,
+                  body=None, body_touch: float = 0.03) -> tuple[np.ndarray, np.ndarray]:
+    """Remove connected components smaller than ``keep_fraction`` of the largest one, and, with a
+    fitted ``body`` (BodySDF), every component that does not come within ``body_touch`` metres
+    of it: clothing and hair lie on the body, a blob beside a hand does not.
 
     A learned SDF leaves small detached blobs in empty space; a person is one large component
     (a held object or a separated hand stays when it is sizeable). Returns compacted
@@ -132,6 +134,16 @@ def drop_floaters(vertices: np.ndarray, faces: np.ndarray, keep_fraction: float 
     labels = trimesh.graph.connected_component_labels(trimesh.graph.face_adjacency(faces), node_count=len(faces))
     counts = np.bincount(labels)
     keep = counts[labels] >= keep_fraction * counts.max()
+    if body is not None and len(counts) > 1:
+        import torch
+
+        with torch.no_grad():
+            d = body.features(torch.from_numpy(np.asarray(vertices, np.float32)))[:, 0].abs().numpy()  # (V,)
+        near = np.full(len(counts), np.inf)
+        np.minimum.at(near, labels, d[faces].min(1))
+        touching = near[labels] <= body_touch
+        if touching.any():
+            keep &= touching
     if keep.all():
         return vertices, faces
     f = faces[keep]
@@ -293,4 +305,71 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             record["timings"]["bake_s"] = time.perf_counter() - t
             (tmp / "result.json").write_text(json.dumps(record, indent=1))
     record["out_dir"] = str(target)
+    return record
+
+
+GROUP_FORMAT = "phorhum-group/1"
+
+
+def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", checkpoint: str | Path | None = None,
+                      resolution: int = 256, device: str = "auto", fmt: str = "glb", texture: bool = False,
+                      texture_size: int = 2048, overwrite: bool = False, progress: ProgressFn | None = None,
+                      model=None, config=None) -> dict:
+    """Reconstruct every person of a group photo; return the group record (group.json).
+
+    People are found by ``detect.crop_group`` (``config``: its ``GroupConfig`` thresholds) and
+    numbered left to right. ``out_dir/<stem>_group/`` gets each person's training-framed crop
+    (``<stem>_person<i>.png``, matted like the model's inputs), its mask in the crop, and
+    ``group.json`` (box, mask files, crop transform, result folder per person, and
+    the people skipped with why). Each crop is then reconstructed by :func:`reconstruct` into
+    ``out_dir/<stem>_person<i>/``. Existing folders are kept unless ``overwrite``.
+    """
+    import os
+
+    from .detect import crop_group, save_crop
+    from .io.atomic import mkstemp
+    from .io.checkpoints import load_model, resolve_device
+    from .io.images import check_writable_dir, load_image, save_png
+
+    image_path = Path(image_path)
+    image = load_image(image_path)
+    out_root = check_writable_dir(out_dir)
+    stem = image_path.stem
+    group_dir = out_root / f"{stem}_group"
+    dev = resolve_device(device)
+    if model is None:
+        model = load_model(checkpoint, dev)
+    crops, skipped = crop_group(image, name=str(image_path), config=config, matte=model.cfg.input_matte)
+    targets = [group_dir] + [out_root / f"{stem}_person{i}" for i in range(len(crops))]
+    for t in targets:
+        if t.exists() and not overwrite:
+            raise OutputError(f"{t} already exists; pass --overwrite to replace it or choose another --out")
+    people = []
+    with staged_dir(group_dir) as tmp:
+        for i, c in enumerate(crops):
+            name = f"{stem}_person{i}"
+            save_crop(c, tmp, name)
+            people.append({"index": i, "box": [round(float(v), 2) for v in c.box], "score": c.extra.get("score"),
+                           "crop": f"{name}.png", "mask": f"{name}_mask.png", "transform": c.transform,
+                           "full_height": round(float(c.full_height), 2), "partial": c.partial,
+                           "result": None})
+    record = {"format": GROUP_FORMAT, "image": str(image_path), "count": len(people), "people": people,
+              "skipped": [{"box": [round(float(v), 2) for v in s.box], "score": round(float(s.score), 3),
+                           "reason": s.reason} for s in skipped]}
+
+    def write_record() -> None:
+        fd, tmp_json = mkstemp(prefix=".group.", suffix=".json", dir=group_dir)
+        with os.fdopen(fd, "w") as fh:
+            json.dump(record, fh, indent=1)
+        os.replace(tmp_json, group_dir / "group.json")
+
+    write_record()
+    for p in people:
+        rec = reconstruct(group_dir / p["crop"], out_root, checkpoint=checkpoint, resolution=resolution,
+                          device=device, fmt=fmt, detect=False, texture=texture, texture_size=texture_size,
+                          overwrite=overwrite, progress=progress, model=model)
+        p["result"] = Path(rec["out_dir"]).name
+        p["stats"], p["seconds"] = rec["stats"], round(sum(rec["timings"].values()), 2)
+        write_record()
+    record["out_dir"] = str(group_dir)
     return record

@@ -16,18 +16,37 @@ def detect(
                                            "full-height person (default: the training framing, "
                                            "(1 - SUBJECT_HEIGHT_FRACTION) / 2)."),
     size: int = typer.Option(512, "--size", help="Side of the square crops, pixels."),
+    min_score: float = typer.Option(0.5, "--min-score", help="With --all: skip people the detector is less "
+                                    "sure of (0-1)."),
+    min_height: float = typer.Option(64.0, "--min-height", help="With --all: skip people shorter than this, "
+                                     "pixels of the photo."),
+    min_visible: float = typer.Option(0.5, "--min-visible", help="With --all: skip people with less than this "
+                                      "share of their body inside the photo (cut by the border)."),
 ) -> None:
-    """Detect people and write square crops framed like phorhum's training images (+ JSON box/transform)."""
+    """Detect people and write square crops framed like phorhum's training images (+ JSON box/transform).
+
+    With --all every person is cropped, numbered left to right, and the command says how many it
+    found and why it skipped any (too small, cut by the image border, low confidence).
+    """
     import logging
 
-    from phorhum_cli.detect import crop_people, save_crop
+    from phorhum_cli.detect import GroupConfig, crop_group, crop_people, save_crop
     from phorhum_cli.io.images import check_writable_dir, load_image
 
     from .common import console
 
     logging.getLogger("absl").setLevel(logging.ERROR)
     img = load_image(image)
-    results = crop_people(img, name=str(image), all_people=all_people, size=size, margin=margin, matte=matte)
+    if all_people:
+        cfg = GroupConfig(min_score=min_score, min_height=min_height, min_visible=min_visible)
+        results, skipped = crop_group(img, name=str(image), config=cfg, size=size, margin=margin, matte=matte)
+        console.print(f"found {len(results)} {'person' if len(results) == 1 else 'people'}"
+                      f"{f', skipped {len(skipped)}' if skipped else ''}")
+        for s in skipped:
+            x0, y0, x1, y1 = s.box
+            console.print(f"skipped: box ({x0:.0f}, {y0:.0f}, {x1:.0f}, {y1:.0f}), {s.reason}")
+    else:
+        results = crop_people(img, name=str(image), all_people=False, size=size, margin=margin, matte=matte)
     out = check_writable_dir(out)
     for i, r in enumerate(results):
         stem = f"{image.stem}_crop" if not all_people else f"{image.stem}_person{i}"

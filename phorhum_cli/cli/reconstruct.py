@@ -22,11 +22,15 @@ def reconstruct(
     texture: bool = typer.Option(False, "--texture/--no-texture", help="Also bake the albedo into a UV atlas (textured .glb and .obj)."),
     texture_size: int = typer.Option(2048, "--texture-size", help="Atlas size in texels (with --texture)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing OUT/<image name>/ folder."),
+    all_people: bool = typer.Option(False, "--all", help="Every person of a group photo: OUT/<image name>_person<i>/ "
+                                    "each, numbered left to right, and OUT/<image name>_group/group.json."),
+    min_height: float = typer.Option(64.0, "--min-height", help="With --all: skip people shorter than this, pixels."),
 ) -> None:
     """Reconstruct a complete 3D person (geometry, albedo, shading, light) from each photo.
 
     Writes, per image: mesh_albedo and mesh_shaded (vertex colours), surface.npz, light.json,
-    preview PNGs (front/back normals, albedo, shaded) and result.json.
+    preview PNGs (front/back normals, albedo, shaded) and result.json. With --all, the same for
+    every person found, plus the group folder with each person's crop, mask, box and transform.
     """
     from rich.table import Table
 
@@ -39,6 +43,29 @@ def reconstruct(
     table = Table(title="phorhum reconstruct")
     for col in ("image", "vertices", "faces", "SDF queries (% dense)", "seconds", "output"):
         table.add_column(col)
+    if all_people:
+        from ..detect import GroupConfig
+        from ..pipeline import reconstruct_group
+
+        if not detect:
+            raise typer.BadParameter("--all finds the people itself; leave out --no-detect")
+        cfg = GroupConfig(min_height=min_height)
+        for image in images:
+            with progress_callback() as cb:
+                grp = reconstruct_group(image, out, checkpoint=checkpoint, resolution=resolution, device=device,
+                                        fmt=fmt, texture=texture, texture_size=texture_size, overwrite=overwrite,
+                                        progress=cb, model=model, config=cfg)
+            console.print(f"{image}: {grp['count']} {'person' if grp['count'] == 1 else 'people'}"
+                          f"{', skipped ' + str(len(grp['skipped'])) if grp['skipped'] else ''} -> {grp['out_dir']}")
+            for s in grp["skipped"]:
+                console.print(f"skipped: box ({', '.join(f'{v:.0f}' for v in s['box'])}), {s['reason']}")
+            for p in grp["people"]:
+                st = p["stats"]
+                table.add_row(f"{image} person {p['index']}", f"{st['vertices']:,}", f"{st['faces']:,}",
+                              f"{st['queries']:,} ({100 * st['query_fraction']:.1f} %)", f"{p['seconds']:.1f}",
+                              str(Path(grp["out_dir"]).parent / p["result"]))
+        console.print(table)
+        return
     for image in images:
         with progress_callback() as cb:
             rec = run(image, out, checkpoint=checkpoint, resolution=resolution, device=device, fmt=fmt,

@@ -219,6 +219,33 @@ def crop_people(image_rgb: np.ndarray, name: str = "image", all_people: bool = F
     return [crop_from_person(img, p, size=size, margin=margin, matte=matte, pad=pad) for p in found]
 
 
+def crop_group(image_rgb: np.ndarray, name: str = "image", config=None, size: int = 512,
+               margin: float | None = None, matte: bool = False, pad: str = "background"):
+    """Detect and crop every person in a group photo, left to right.
+
+    config : ``group.GroupConfig`` thresholds (default: its defaults).
+    Returns (crops, skipped): one CropResult per person kept, and ``group.Skipped`` records
+    saying why the other detections were dropped. Raises NoPersonError when nobody is kept.
+    """
+    from . import group as G
+
+    img = _check_image(image_rgb, name)
+    config = G.GroupConfig() if config is None else config
+    if G.available():
+        res = G.detect_group(img, config)
+        found, skipped = res.people, res.skipped
+    else:  # pragma: no cover - depends on the install
+        found = sorted(P.detect_people(img, multi=True), key=lambda p: p.box[0] + p.box[2])
+        skipped = []
+    if not found:
+        why = "; ".join(s.reason for s in skipped[:3])
+        hint = (f" ({len(skipped)} skipped: {why}); lower the thresholds" if skipped
+                else "; pass a photo with clearly visible, mostly upright people")
+        raise NoPersonError(f"{name}: no person found{hint}")
+    crops = [crop_from_person(img, p, size=size, margin=margin, matte=matte, pad=pad) for p in found]
+    return crops, skipped
+
+
 def crop_person(image_rgb: np.ndarray, name: str = "image", size: int = 512, margin: float | None = None,
                 matte: bool = False, pad: str = "background") -> CropResult:
     """Detect the most prominent person and return the training-framed square crop.

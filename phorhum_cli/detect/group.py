@@ -4,18 +4,22 @@
    whole photo letterboxed to 224 x 224 and at overlapping square tiles of it (so people a few
    hundred pixels tall in a large photo are still seen). Its 2254 outputs are decoded with
    BlazePose's SSD anchors and merged by weighted non-maximum suppression, as MediaPipe does.
-   Each detection is a face box plus two keypoints: the hip centre and a point on the circle
-   around the whole body.
+   Each detection is a box around the face plus keypoints, of which two matter here: the hip
+   centre and a point on the circle around the whole body.
 2. From those keypoints comes the person's rotated square region (MediaPipe's ROI: centre at the
    hips, side 2.5 x the body radius); the BlazePose landmark model (``pose_landmark_full.tflite``,
    the one ``mp.solutions.pose`` runs at model_complexity=1) sees only that region and gives 33
    landmarks and a soft segmentation. A second pass uses the ROI from the landmarks' own body
    circle. Running the landmark model directly, rather than ``mp.solutions.pose`` on a crop,
-   keeps it on the person in the middle of the region: on a crop with a neighbour in it Pose's
-   own detector may pick the neighbour.
-3. The union of the people's segmentations is split between them: a pixel claimed by several
-   people goes to the one whose landmark skeleton (line segments between joints) is nearest.
-   Connected components play no part, so people who touch or overlap stay apart.
+   keeps it on the person the detector found: on a crop with a neighbour in it Pose's own
+   detector may pick the neighbour. When the landmarks' nose is far from the detected face the
+   model locked on a neighbour and the region is moved under the face; people already found are
+   greyed out before the next one is looked at.
+3. The union of the people's segmentations is split between them: each pixel goes to the person
+   whose own segmentation holds it most firmly, less a penalty for its distance to that person's
+   skeleton (line segments between joints). Connected components play no part, so people who
+   touch or overlap stay apart. Everyone is then looked at once more with the others greyed out,
+   and the masks are split again.
 """
 from __future__ import annotations
 
@@ -53,8 +57,6 @@ _TORSO = ((P.L_SHOULDER, P.R_SHOULDER), (P.L_HIP, P.R_HIP), (P.L_SHOULDER, P.L_H
           (P.NOSE, P.R_EAR))
 _LIMBS = ((11, 13), (13, 15), (15, 19), (12, 14), (14, 16), (16, 20), (23, 25), (25, 27), (27, 31),
           (27, 29), (24, 26), (26, 28), (28, 32), (28, 30))
-_BODY = list(range(11, 33))
-"""Landmarks that define where a body is (no face details)."""
 
 
 @dataclass(frozen=True)
@@ -335,32 +337,42 @@ def skeleton_distance(lm: np.ndarray, shape: tuple[int, int], origin: tuple[int,
     return cv2.distanceTransform(canvas, cv2.DIST_L2, 5)
 
 
+_SKELETON_WEIGHT = 0.3
+"""How much being a body radius away from a person's skeleton lowers their claim on a pixel,
+against their own segmentation's value in [0, 1]."""
+
+
 def split_masks(soft: list[np.ndarray], landmarks: list[np.ndarray]) -> list[np.ndarray]:
     """Split the union of people's soft masks so that each pixel belongs to one person.
 
-    soft : per person (H, W) float32 in [0, 1], its own segmentation (may include neighbours).
-    landmarks : per person (33+, 4) photo pixels.
+    soft : per person (H, W) float32 in [0, 1], its own segmentation (the landmark model segments
+        the person it looks at firmly, neighbours in its region faintly and in patches).
+    landmarks : per person (39, 4) photo pixels (33 body landmarks, then hip centre and body
+        circle point).
     Returns per person (H, W) float32: the union's value where the pixel is that person's.
-    A pixel goes to a person whose own mask holds it (at least half the union's value); among
-    several such people, to the one whose skeleton is nearest.
+    Each person claims a pixel with its own segmentation's value less ``_SKELETON_WEIGHT`` times
+    the pixel's distance to its skeleton in body radii (capped at 1); the strongest claim wins.
     """
     n = len(soft)
     if n == 0:
         return []
     union = np.max(np.stack(soft), axis=0)  # (H, W)
-    fg = union > 0.05
-    ys, xs = np.nonzero(fg)
+    ys, xs = np.nonzero(union > 0.05)
+    if len(xs) == 0:
+        return [np.zeros_like(union) for _ in soft]
     u = union[ys, xs]
-    claims = np.stack([s[ys, xs] >= 0.5 * u for s in soft])  # (n, K)
-    owner = np.argmax(claims, axis=0)
-    contested = claims.sum(0) > 1
-    if contested.any():
-        cx, cy = xs[contested], ys[contested]
-        x0, y0 = int(cx.min()), int(cy.min())
-        shape = (int(cy.max()) - y0 + 1, int(cx.max()) - x0 + 1)
-        d = np.stack([skeleton_distance(lm, shape, (x0, y0))[cy - y0, cx - x0] for lm in landmarks])  # (n, C)
-        d[~claims[:, contested]] = np.inf
-        owner[contested] = np.argmin(d, axis=0)
+    x0, y0 = int(xs.min()), int(ys.min())
+    shape = (int(ys.max()) - y0 + 1, int(xs.max()) - x0 + 1)
+    claim = np.empty((n, len(xs)), np.float32)
+    for k, (s, lm) in enumerate(zip(soft, landmarks)):
+        v = s[ys, xs]
+        if n == 1:
+            claim[k] = v
+            continue
+        radius = max(float(np.hypot(*(lm[34, :2] - lm[33, :2]))), 1.0)
+        d = skeleton_distance(lm, shape, (x0, y0))[ys - y0, xs - x0] / radius
+        claim[k] = np.where(v > 0.05, v - _SKELETON_WEIGHT * np.minimum(d, 1.0), -np.inf)
+    owner = np.argmax(claim, axis=0)
     out = []
     for k in range(n):
         m = np.zeros_like(union)
@@ -385,6 +397,14 @@ def _main_parts(mask: np.ndarray) -> np.ndarray:
     return np.where(near, mask, 0.0).astype(np.float32)
 
 
+def _face_in(lm: np.ndarray, det: np.ndarray) -> bool:
+    """True when the landmarks' nose is near the detection's box centre (within 0.3 body radii):
+    the landmark model looks at the person the detector found, not at a neighbour."""
+    c = 0.5 * (det[:2] + det[2:4])
+    radius = float(np.hypot(*(det[6:8] - det[4:6])))
+    return bool(np.hypot(*(lm[P.NOSE, :2] - c)) < 0.3 * radius)
+
+
 def _same_person(a: np.ndarray, b: np.ndarray) -> bool:
     """Two landmark sets (39, 4) on the same body (a duplicate detection): hip centres and
     shoulder centres within a fifth of the body radius."""
@@ -394,43 +414,90 @@ def _same_person(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(hips < 0.2 * radius and sh < 0.2 * radius)
 
 
+def _look(image_rgb: np.ndarray, det: np.ndarray):
+    """Landmarks of the person behind one detection (12,): -> (landmarks (39, 4), seg (256, 256),
+    ROI affine (2, 3)), or None when the landmark model sees no body or only a neighbour."""
+    kp = det[4:].reshape(4, 2)
+    lm, flag, seg, M = _landmarks(image_rgb, *_roi(kp[0], kp[1]))
+    if flag >= 0.5 and not _face_in(lm, det):
+        # The landmark model locked on a neighbour: the detector's hip keypoint lies between
+        # two people. Look again with the hips straight below the detected face (upright).
+        c = 0.5 * (det[:2] + det[2:4])
+        r = float(np.hypot(*(kp[1] - kp[0])))
+        hip = np.array([c[0], c[1] + float(np.hypot(*(kp[0] - c)))])
+        lm, flag, seg, M = _landmarks(image_rgb, *_roi(hip, hip - np.array([0.0, r])))
+        if not _face_in(lm, det):
+            return None
+    if flag < 0.5:
+        return None  # no body there: detector noise, not a person
+    # Second pass, MediaPipe's tracking ROI: from the landmarks' own hip centre and body circle.
+    lm2, flag2, seg2, M2 = _landmarks(image_rgb, *_roi(lm[33, :2], lm[34, :2]))
+    if flag2 >= 0.5 and _face_in(lm2, det):
+        return lm2, seg2, M2
+    return lm, seg, M
+
+
+_GREY = 127
+"""Value that hides people already found from the landmark model (MediaPipe's padding grey)."""
+
+
 def detect_group(image_rgb: np.ndarray, config: GroupConfig = GroupConfig()) -> GroupResult:
     """Return every person in ``image_rgb`` (H, W, 3) uint8, left to right, with one mask each,
-    and the detections that ``config``'s thresholds skipped (with the reason)."""
+    and the detections that ``config``'s thresholds skipped (with the reason).
+
+    Detections are visited best first; each person found is greyed out (the firm core of their
+    segmentation) before the next is looked at, so the landmark model cannot lock on them again.
+    Once everyone is found and the masks are split, each person is looked at once more with
+    everybody else greyed out, and the masks are split again.
+    """
     import cv2
 
     H, W = image_rgb.shape[:2]
+    warp = lambda seg, M: cv2.warpAffine(seg, M, (W, H), flags=cv2.INTER_LINEAR,  # noqa: E731
+                                         borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    kernel = np.ones((5, 5), np.uint8)
     with P._quiet_native_stderr():
         scores, dets = detect_candidates(image_rgb)
-        found = []  # (score, landmarks (39, 4), soft mask (H, W))
+        work = image_rgb.copy()
+        found = []  # (score, detection (12,), landmarks (39, 4), soft mask (H, W))
         skipped: list[Skipped] = []
         low = []  # (score, landmarks, face box): persons the detector is unsure of
         for score, det in zip(scores, dets):
             face = tuple(float(v) for v in det[:4])
-            kp = det[4:].reshape(4, 2)
-            lm, flag, seg, M = _landmarks(image_rgb, *_roi(kp[0], kp[1]))
-            if flag < 0.5:
-                continue  # the landmark model sees no body there: detector noise, not a person
+            got = _look(work, det)
+            if got is None:
+                continue
+            lm, seg, M = got
             if score < config.min_score:
                 low.append((float(score), lm, face))
                 continue
-            # Second pass, MediaPipe's tracking ROI: from the landmarks' own hip centre and body circle.
-            lm2, flag2, seg2, M2 = _landmarks(image_rgb, *_roi(lm[33, :2], lm[34, :2]))
-            if flag2 >= 0.5:
-                lm, seg, M = lm2, seg2, M2
-            if any(_same_person(lm, f[1]) for f in found):
+            if any(_same_person(lm, f[2]) for f in found):
                 continue
-            soft = cv2.warpAffine(seg, M, (W, H), flags=cv2.INTER_LINEAR,
-                                  borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-            found.append((float(score), lm, soft))
+            soft = warp(seg, M)
+            found.append((float(score), det, lm, soft))
+            work[cv2.erode((soft > 0.8).astype(np.uint8), kernel, iterations=2) > 0] = _GREY
         for score, lm, face in low:
-            if not any(_same_person(lm, f[1]) for f in found):
+            if not any(_same_person(lm, f[2]) for f in found):
                 skipped.append(Skipped(face, score, f"low confidence: score {score:.2f} < --min-score "
                                                     f"{config.min_score:g}"))
 
-        masks = split_masks([f[2] for f in found], [f[1] for f in found])
+        masks = split_masks([f[3] for f in found], [f[2] for f in found])
+        if len(found) > 1:
+            refined = []
+            for k, (score, det, lm, soft) in enumerate(found):
+                others = np.max(np.stack([m for j, m in enumerate(masks) if j != k]), axis=0) > 0.5
+                others = cv2.dilate(others.astype(np.uint8), kernel) > 0
+                work = image_rgb.copy()
+                work[others & ~(masks[k] > 0.5)] = _GREY
+                lm2, flag2, seg2, M2 = _landmarks(work, *_roi(lm[33, :2], lm[34, :2]))
+                radius = max(float(np.hypot(*(lm[34, :2] - lm[33, :2]))), 1.0)
+                if flag2 >= 0.5 and np.hypot(*(lm2[P.NOSE, :2] - lm[P.NOSE, :2])) < 0.3 * radius:
+                    lm, soft = lm2, warp(seg2, M2)
+                refined.append((score, det, lm, soft))
+            found = refined
+            masks = split_masks([f[3] for f in found], [f[2] for f in found])
         people: list[P.Person] = []
-        for (score, lm, _), mask in zip(found, masks):
+        for (score, _, lm, _), mask in zip(found, masks):
             lm33 = lm[:33]
             mask = _main_parts(mask)
             box = P._box_of(mask > 0.5)

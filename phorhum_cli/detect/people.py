@@ -1,9 +1,10 @@
 """Find people in a photo: boxes, soft silhouettes and body landmarks.
 
-MediaPipe Pose (BlazePose, with its segmentation head) is the detector. For several people it
-runs MediaPipe selfie segmentation over the whole photo, splits the silhouette into connected
-components and runs Pose inside each one. OpenCV's HOG pedestrian detector is the fallback when
-MediaPipe cannot be imported (it gives boxes only).
+MediaPipe Pose (BlazePose, with its segmentation head) is the detector. For several people,
+``detect.group`` runs BlazePose's own person detector over the whole photo with LiteRT and splits
+the people's masks by their skeletons (people who touch or overlap stay apart); without LiteRT
+it falls back to selfie segmentation split into connected components, with Pose inside each.
+OpenCV's HOG pedestrian detector is the fallback when MediaPipe cannot be imported (boxes only).
 """
 from __future__ import annotations
 
@@ -130,10 +131,19 @@ def _hog_people(image_rgb: np.ndarray) -> list[Person]:
 def detect_people(image_rgb: np.ndarray, multi: bool = False) -> list[Person]:
     """Return the people in ``image_rgb`` (H, W, 3) uint8, largest first; [] if nobody.
 
-    ``multi`` finds every person (selfie segmentation -> components -> Pose per component);
+    ``multi`` finds every person (``detect.group.detect_group`` with its default thresholds);
     otherwise only the most prominent one is returned.
     """
     H, W = image_rgb.shape[:2]
+    if multi:
+        from . import group
+
+        if group.available():
+            people = group.detect_group(image_rgb).people
+            people.sort(key=lambda p: -(p.box[2] - p.box[0]) * (p.box[3] - p.box[1]))
+            return people
+        log.warning("ai-edge-litert unavailable; people who touch may be found as one "
+                    "(pip install ai-edge-litert==2.3.0)")
     try:
         mp = _mp()
     except ImportError as exc:  # pragma: no cover - depends on the install
