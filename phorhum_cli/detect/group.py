@@ -85,8 +85,10 @@ class Skipped:
     """A person the detector saw but the thresholds dropped."""
 
     box: tuple[float, float, float, float]
-    """(x0, y0, x1, y1) in photo pixels (the face box when no landmarks were found)."""
+    """(x0, y0, x1, y1) in photo pixels: the person's box, or the detector's box around the face for a
+    low-confidence detection."""
     score: float
+    """The person detector's confidence in [0, 1]."""
     reason: str
     """One line: what was wrong, with the threshold."""
 
