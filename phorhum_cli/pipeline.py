@@ -231,24 +231,32 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
 
         body_model = get_body(dev)
         t_fit = time.perf_counter()
-        fit, lm, t_lm = fit_crop(body_model, crop, None if crop_info is None else crop_info["mask"],
-                                 str(image_path), progress=progress)
-        body_fit = PhotoFit(fit=fit, landmarks=lm, crop=crop, crop_info={k: v for k, v in (crop_info or {}).items() if k != "mask"},
-                            seconds={"landmarks": t_lm, "fit": fit.seconds})
-        body_field = body_sdf(body_model, fit.params)
+        from .errors import NoPersonError
+
+        try:
+            fit, lm, t_lm = fit_crop(body_model, crop, None if crop_info is None else crop_info["mask"],
+                                     str(image_path), progress=progress)
+        except NoPersonError as exc:  # detected, but Pose finds no landmarks in the crop
+            fit, lm, t_lm = None, None, 0.0
+            fit_error = str(exc)
+        if fit is not None:
+            body_fit = PhotoFit(fit=fit, landmarks=lm, crop=crop,
+                                crop_info={k: v for k, v in (crop_info or {}).items() if k != "mask"},
+                                seconds={"landmarks": t_lm, "fit": fit.seconds})
+            body_field = body_sdf(body_model, fit.params)
+            fit_error = (None if fit.converged else
+                         f"the body fit did not converge (mean keypoint residual {fit.mean_residual_px:.1f} px)")
         fit_s = time.perf_counter() - t_fit
-        if not fit.converged:
+        if fit_error is not None:
             # A badly fitted body would drag the surface with it: fall back to the body-free
             # network (shipped beside the body one), or stop when there is none.
             from .io.checkpoints import BODY_FREE_WEIGHTS
 
             if not BODY_FREE_WEIGHTS.exists():
-                raise PhorhumError(f"{image_path}: the body fit did not converge (mean keypoint residual "
-                                   f"{fit.mean_residual_px:.1f} px) and no body-free network is installed; "
+                raise PhorhumError(f"{image_path}: {fit_error} and no body-free network is installed; "
                                    "pass a photo where the whole person is clearly visible")
-            log.warning("%s: the body fit did not converge (mean keypoint residual %.1f px); reconstructing "
-                        "with the body-free network %s instead", image_path, fit.mean_residual_px,
-                        BODY_FREE_WEIGHTS.name)
+            log.warning("%s: %s; reconstructing with the body-free network %s instead", image_path,
+                        fit_error, BODY_FREE_WEIGHTS.name)
             model = load_model(BODY_FREE_WEIGHTS, dev)
             checkpoint = BODY_FREE_WEIGHTS  # what bake / relight must reload for this result
             fallback = True
@@ -292,7 +300,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         record = {"format": RESULT_FORMAT, "image": str(image_path),
                   "checkpoint": None if checkpoint is None else str(checkpoint),
                   "resolution": resolution, "files": files, "crop": crop_info,
-                  "prior": model.cfg.prior + (" (fallback: the body fit did not converge)" if fallback else ""),
+                  "prior": model.cfg.prior + (" (fallback: no usable body fit)" if fallback else ""),
                   "upright_offset": [float(v) for v in offset],
                   "upright_note": "meshes are Y-up: upright = diag(1,-1,-1) @ camera + offset; surface.npz is in the camera frame",
                   "timings": rec.timings, "stats": rec.stats}

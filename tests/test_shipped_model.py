@@ -1,14 +1,14 @@
 """The weights shipped in the package reconstruct a held-out generated person."""
 import pytest
 
-from phorhum_cli.io.checkpoints import DEFAULT_WEIGHTS
+from phorhum_cli.io.checkpoints import BODY_FREE_WEIGHTS, BODY_WEIGHTS, DEFAULT_WEIGHTS
 
 pytestmark = pytest.mark.slow
 
-# Chosen from `phorhum evaluate` of the shipped model on the held-out test split (README):
-# with these settings the shipped weights (step 5,000 of small-e) score IoU 0.65 / NC 0.80 on
-# this subject, the previous shipped weights (step 1,800) 0.51 / 0.71, and the untrained `small`
-# model (its ellipsoid prior alone) 0.42 / 0.73, see the last test.
+# Chosen from `phorhum evaluate` on the held-out test split (README): on this subject the shipped
+# body-prior weights (small-body-a step 2,300) score Ch 0.95 / IoU 0.72 / NC 0.85 with the body
+# fitted to its picture, the previous shipped (body-free) weights Ch 2.44 / IoU 0.65 / NC 0.80,
+# and the untrained `small` model (its ellipsoid prior alone) 0.42 / 0.73, see the last test.
 IOU_MIN = 0.56
 NC_MIN = 0.75
 
@@ -47,3 +47,20 @@ def test_untrained_small_model_fails_the_same_check():
     settings = EvalSettings(resolution=128, n_points=20_000, n_p2s=5_000, n_volume=50_000)
     row, _ = evaluate_example(model, ex, settings)
     assert row["iou"] < IOU_MIN and row["nc"] < NC_MIN, row
+
+
+def test_shipped_body_model_beats_the_previous_weights():
+    """The default (body-prior) weights reconstruct the held-out subject better than the
+    body-free weights shipped before them: lower Chamfer, higher IoU and NC (this can fail)."""
+    from pathlib import Path
+
+    from phorhum_cli.eval.runner import EvalSettings, evaluate_example, load_example
+    from phorhum_cli.io.checkpoints import load_model
+
+    assert DEFAULT_WEIGHTS == BODY_WEIGHTS and BODY_FREE_WEIGHTS.exists()
+    ex = load_example(Path(__file__).parent / "data" / "heldout_test_ex000000.npz")
+    settings = EvalSettings(resolution=128, n_points=20_000, n_p2s=5_000, n_volume=50_000)
+    new, _ = evaluate_example(load_model(BODY_WEIGHTS), ex, settings)
+    old, _ = evaluate_example(load_model(BODY_FREE_WEIGHTS), ex, settings)
+    assert new["body_fallback"] == 0  # the body was fitted, not skipped
+    assert new["ch"] < old["ch"] and new["iou"] > old["iou"] and new["nc"] > old["nc"], (new, old)

@@ -216,8 +216,19 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     if getattr(getattr(model, "cfg", None), "input_matte", False):
         net_in = np.where(ex.mask.astype(bool)[..., None], ex.image, np.uint8(255))
     kw = {}
+    fallback = False
     if getattr(getattr(model, "cfg", None), "prior", "ellipsoid") == "body":
-        kw["body"] = example_body(ex, settings.body, device)
+        from ..errors import NoPersonError
+
+        try:
+            kw["body"] = example_body(ex, settings.body, device)
+        except NoPersonError as exc:
+            # what reconstruct does when no body can be fitted: the body-free network
+            from ..io.checkpoints import BODY_FREE_WEIGHTS, load_model
+
+            log.warning("%s: %s; scored with the body-free network %s", ex.name, exc, BODY_FREE_WEIGHTS.name)
+            model = load_model(BODY_FREE_WEIGHTS, device)
+            fallback = True
     model_field = getattr(model, "field", None)
     if model_field is not None:
         model_field.residual_scale = 1.0 if settings.residual else 0.0
@@ -229,7 +240,7 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     flip = np.array([-1.0, 1.0, -1.0], np.float32)  # normals turn with the mesh
 
     row: dict[str, float | None] = {"example": ex.name, "vertices": int(len(rec.vertices)),
-                                    "faces": int(len(rec.faces))}
+                                    "faces": int(len(rec.faces)), "body_fallback": int(fallback)}
     gt_front = _gt_front(ex)
     gt_back, gt_back_mask = _render(turn_around(ex.vertices, center), ex.faces, gt_normals * flip,
                                     gt_alb, gt_alb, R)

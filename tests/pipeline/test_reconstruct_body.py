@@ -67,7 +67,7 @@ def test_failed_fit_falls_back_to_body_free(body_ckpt, tmp_path, failing_fit, ca
     from phorhum_cli.pipeline import reconstruct
 
     rec = reconstruct(PHOTO, tmp_path, checkpoint=body_ckpt, resolution=32)
-    assert rec["prior"].startswith("ellipsoid (fallback")
+    assert rec["prior"] == "ellipsoid (fallback: no usable body fit)"
     assert rec["checkpoint"] == str(BODY_FREE_WEIGHTS)
     assert not (Path(rec["out_dir"]) / "body.json").exists()
     assert "did not converge" in caplog.text
