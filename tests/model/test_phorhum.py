@@ -168,7 +168,9 @@ def test_new_checkpoints_keep_their_interpolation(tmp_path):
 
 
 def test_shipped_weights_load_with_bspline_features():
-    from phorhum_cli.io.checkpoints import load_model
+    from phorhum_cli.io.checkpoints import BODY_FREE_WEIGHTS, load_model
 
-    m = load_model(None)  # its stored config predates feature_interp
+    m = load_model(BODY_FREE_WEIGHTS)  # its stored config predates feature_interp
     assert m.cfg.name == "small" and m.cfg.feature_interp == "bspline"
+    d = load_model(None)  # the default: the body-prior model, trained with B-spline reads
+    assert d.cfg.name == "small-body" and d.cfg.prior == "body" and d.cfg.feature_interp == "bspline"
