@@ -23,7 +23,8 @@ BONE_SIGMA: dict[str, float] = {
     "foot.L": 0.09, "foot.R": 0.09}
 """Radians, per axis, of the Gaussian added to each bone's rotation vector: the fitter's error
 spread (mean over the three axes of the per-axis standard deviation) on 60 generated test
-people (`benchmarks/fit.py`, eval/fit/results.json, 2026-12-14)."""
+people (`benchmarks/fit.py`, 2026-12-14), measured with the fitter before its balance prior and
+with world landmarks at weight 0.3; today's fitter errs a little less (PA-MPJPE 55 vs 60 mm)."""
 
 PHENOTYPE_SIGMA: dict[str, float] = {"gender": 0.38, "muscle": 0.17, "weight": 0.17, "proportions": 0.16}
 """Gaussian noise added to phenotype values (then clipped to [0, 1]): the fitter's error
