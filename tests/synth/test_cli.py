@@ -35,7 +35,7 @@ def test_unwritable_output_exits_2(tmp_path):
     import cv2
     import numpy as np
 
-    hdri = tmp_path / "hdri"  # a tiny environment map: the test must not need ../shared
+    hdri = tmp_path / "hdri"  # a tiny environment map of its own: the test stays fast
     hdri.mkdir()
     cv2.imwrite(str(hdri / "tiny.hdr"), np.ones((4, 8, 3), np.float32))
     r = _run("--out", str(f / "sub"), "--count", "1", "--resolution", "16", "--hdri-dir", str(hdri))
