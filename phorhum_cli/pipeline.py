@@ -191,8 +191,12 @@ def find_person_crop(image: np.ndarray, name: str, matte: bool = False):
 def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint: str | Path | None = None,
                 resolution: int = 256, device: str = "auto", fmt: str = "glb", detect: bool = True,
                 texture: bool = False, texture_size: int = 2048, overwrite: bool = False,
-                progress: ProgressFn | None = None, model=None) -> dict:
+                progress: ProgressFn | None = None, model=None, albedo: str = "photo") -> dict:
     """Reconstruct ``image_path`` into ``out_dir/<stem>/``; return the result record (result.json).
+
+    ``albedo``: ``photo`` (the seen side de-lit from the full-resolution photo,
+    :mod:`phorhum_cli.texture.photo_albedo`) or ``network`` (the albedo field alone) for the
+    meshes, previews and ``surface.npz``'s ``albedo``; both are kept in ``surface.npz``.
 
     Everything is written into a temporary folder next to the target and renamed at the end,
     so a failure leaves no partial output. An existing result folder is kept unless
@@ -206,6 +210,9 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
 
     if fmt not in FORMATS:
         raise ConfigError(f"--format {fmt!r} is not supported; use one of {', '.join(FORMATS)}")
+    from .texture.photo_albedo import check_source
+
+    check_source(albedo)
     mesh_cfg = MeshConfig(resolution=resolution)
     image_path = Path(image_path)
     image = load_image(image_path)
@@ -264,24 +271,36 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             if crop_info is not None and model.cfg.input_matte != crop_info["matte"]:
                 crop, crop_info = find_person_crop(image, name=str(image_path), matte=model.cfg.input_matte)
     if crop_info is not None:
-        crop_info.pop("mask", None)
+        crop_mask = crop_info.pop("mask", None)
     rec = reconstruct_image(model, crop, mesh_cfg, dev, progress, body=body_field)
     if model.cfg.prior == "body" or fallback:
         rec.timings["body_fit_s"] = fit_s
     if len(rec.faces) == 0:
         raise PhorhumError(f"{image_path}: the network found no surface in the volume; "
                            "check that the photo shows a person (or try without --no-detect)")
+    from .texture.photo_albedo import attach_photo_albedo
+
+    photo_parts = attach_photo_albedo(rec, image, None if crop_info is None else crop_info["transform"],
+                                      None if crop_info is None else crop_mask, albedo)
 
     with staged_dir(target) as tmp:
         files = {}
         save_png(tmp / "input.png", rec.image)
         files["input"] = "input.png"
+        from .texture.photo_albedo import MATTE_FILE, PHOTO_FILE
+
+        save_png(tmp / PHOTO_FILE, photo_parts["photo"])
+        files["photo"] = PHOTO_FILE
+        if photo_parts["matte"] is not None:
+            save_png(tmp / MATTE_FILE, np.repeat(photo_parts["matte"][..., None], 3, axis=-1))
+            files["photo_matte"] = MATTE_FILE
         up, offset = camera_to_upright(rec.vertices)
         write_mesh(tmp / f"mesh_albedo.{fmt}", up, rec.faces, rec.albedo)
         write_mesh(tmp / f"mesh_shaded.{fmt}", up, rec.faces, rec.shaded)
         files["mesh_albedo"], files["mesh_shaded"] = f"mesh_albedo.{fmt}", f"mesh_shaded.{fmt}"
         np.savez(tmp / "surface.npz", vertices=rec.vertices, faces=rec.faces.astype(np.int32),
-                 albedo=rec.albedo, normals=rec.normals, shading=rec.shading, code=rec.code)
+                 albedo=rec.albedo, normals=rec.normals, shading=rec.shading, code=rec.code,
+                 albedo_network=photo_parts["albedo_network"], albedo_photo=photo_parts["albedo_photo"])
         files["surface"] = "surface.npz"
         from .light import save_fitted_light  # code + SH9 fit of s(n, l), Y-up like the meshes
         save_fitted_light(tmp / "light.json", model, rec.code, dev, source=str(image_path),
@@ -303,12 +322,14 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                   "prior": model.cfg.prior + (" (fallback: no usable body fit)" if fallback else ""),
                   "upright_offset": [float(v) for v in offset],
                   "upright_note": "meshes are Y-up: upright = diag(1,-1,-1) @ camera + offset; surface.npz is in the camera frame",
-                  "timings": rec.timings, "stats": rec.stats}
+                  "albedo": albedo, "timings": rec.timings, "stats": rec.stats}
         (tmp / "result.json").write_text(json.dumps(record, indent=1))
         if texture:
             from .texture import bake_result_dir
             t = time.perf_counter()
-            baked = bake_result_dir(tmp, size=texture_size, device=dev, progress=progress, model=model)
+            baked = bake_result_dir(tmp, size=texture_size, device=dev, progress=progress, model=model,
+                                    albedo=albedo)
+            record["atlas_albedo"] = albedo
             record["files"].update({k: Path(v).name for k, v in baked.items()})
             record["timings"]["bake_s"] = time.perf_counter() - t
             (tmp / "result.json").write_text(json.dumps(record, indent=1))
@@ -322,7 +343,7 @@ GROUP_FORMAT = "phorhum-group/1"
 def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", checkpoint: str | Path | None = None,
                       resolution: int = 256, device: str = "auto", fmt: str = "glb", texture: bool = False,
                       texture_size: int = 2048, overwrite: bool = False, progress: ProgressFn | None = None,
-                      model=None, config=None) -> dict:
+                      model=None, config=None, albedo: str = "photo") -> dict:
     """Reconstruct every person of a group photo; return the group record (group.json).
 
     People are found by ``detect.crop_group`` (``config``: its ``GroupConfig`` thresholds) and
@@ -375,7 +396,7 @@ def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", check
     for p in people:
         rec = reconstruct(group_dir / p["crop"], out_root, checkpoint=checkpoint, resolution=resolution,
                           device=device, fmt=fmt, detect=False, texture=texture, texture_size=texture_size,
-                          overwrite=overwrite, progress=progress, model=model)
+                          overwrite=overwrite, progress=progress, model=model, albedo=albedo)
         p["result"] = Path(rec["out_dir"]).name
         p["stats"], p["seconds"] = rec["stats"], round(sum(rec["timings"].values()), 2)
         write_record()

@@ -14,6 +14,7 @@ def bake(
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network to query albedo with (default: the one in result.json)."),
     max_faces: int = typer.Option(40000, "--max-faces", help="Decimate meshes above this many faces before unwrapping."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+    albedo: Optional[str] = typer.Option(None, "--albedo", help="photo (de-lit photo on the seen side) or network (the albedo field alone); default: what the reconstruction chose (result.json)."),
 ) -> None:
     """Unwrap the mesh (xatlas), query the albedo field per texel and write textured meshes."""
     import shutil
@@ -26,6 +27,10 @@ def bake(
 
     from .common import console, progress_callback
 
+    from phorhum_cli.texture.photo_albedo import check_source
+
+    if albedo is not None:
+        check_source(albedo)
     t = time.perf_counter()
     if not source.exists():
         raise MeshError(f"{source}: no such file or directory; pass a result directory or a mesh file")
@@ -41,13 +46,13 @@ def bake(
                 shutil.copytree(source, target)
                 try:
                     paths = bake_result_dir(target, size=size, device=dev, progress=cb,
-                                            checkpoint=checkpoint, max_faces=max_faces)
+                                            checkpoint=checkpoint, max_faces=max_faces, albedo=albedo)
                 except BaseException:
                     shutil.rmtree(target, ignore_errors=True)  # no partial output
                     raise
             else:
                 paths = bake_result_dir(source, size=size, device=dev, progress=cb,
-                                        checkpoint=checkpoint, max_faces=max_faces)
+                                        checkpoint=checkpoint, max_faces=max_faces, albedo=albedo)
         else:
             paths = bake_mesh_file(source, check_writable_dir(out or source.parent), size=size,
                                    max_faces=max_faces, progress=cb)

@@ -17,6 +17,7 @@ def composite(
     resolution: int = typer.Option(256, "--resolution", help="Mesh resolution for photos reconstructed on the fly."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+    albedo: Optional[str] = typer.Option(None, "--albedo", help="photo (de-lit photo on the seen side) or network (the albedo field alone); default: each result's own (photo for photos reconstructed here)."),
 ) -> None:
     """Re-shade each subject with the scene's light code, stand them on one ground plane and composite."""
     from phorhum_cli.composite import make_group_picture
@@ -25,7 +26,8 @@ def composite(
 
     with progress_callback() as cb:
         paths = make_group_picture(scene, subjects, out, layout=layout, checkpoint=checkpoint, light=light,
-                                   device=device, resolution=resolution, overwrite=overwrite, progress=cb)
+                                   device=device, resolution=resolution, overwrite=overwrite, progress=cb,
+                                   albedo=albedo)
     for k in ("image", "scene", "record"):
         console.print(f"{k}: {paths[k]}")
     console.print(f"layers: {', '.join(str(p.name) for k, p in paths.items() if k.startswith('layer'))}")

@@ -25,6 +25,7 @@ def reconstruct(
     all_people: bool = typer.Option(False, "--all", help="Every person of a group photo: OUT/<image name>_person<i>/ "
                                     "each, numbered left to right, and OUT/<image name>_group/group.json."),
     min_height: float = typer.Option(64.0, "--min-height", help="With --all: skip people shorter than this, pixels."),
+    albedo: str = typer.Option("photo", "--albedo", help="photo: the seen side de-lit from the full-resolution photo (I / s(n, l)), the network's colour-matched albedo elsewhere; network: the albedo field alone."),
 ) -> None:
     """Reconstruct a complete 3D person (geometry, albedo, shading, light) from each photo.
 
@@ -38,6 +39,9 @@ def reconstruct(
     from ..pipeline import reconstruct as run
     from .common import console, progress_callback
 
+    from ..texture.photo_albedo import check_source
+
+    check_source(albedo)
     dev = resolve_device(device)
     model = load_model(checkpoint, dev)  # fail before any work if the checkpoint is bad
     table = Table(title="phorhum reconstruct")
@@ -54,7 +58,8 @@ def reconstruct(
             with progress_callback() as cb:
                 grp = reconstruct_group(image, out, checkpoint=checkpoint, resolution=resolution, device=device,
                                         fmt=fmt, texture=texture, texture_size=texture_size, overwrite=overwrite,
-                                        progress=cb, model=model, config=cfg)
+                                        progress=cb, model=model, config=cfg,
+                                        albedo=albedo)
             console.print(f"{image}: {grp['count']} {'person' if grp['count'] == 1 else 'people'}"
                           f"{', skipped ' + str(len(grp['skipped'])) if grp['skipped'] else ''} -> {grp['out_dir']}")
             for s in grp["skipped"]:
@@ -70,7 +75,7 @@ def reconstruct(
         with progress_callback() as cb:
             rec = run(image, out, checkpoint=checkpoint, resolution=resolution, device=device, fmt=fmt,
                       detect=detect, texture=texture, texture_size=texture_size, overwrite=overwrite,
-                      progress=cb, model=model)
+                      progress=cb, model=model, albedo=albedo)
         st, tm = rec["stats"], rec["timings"]
         table.add_row(str(image), f"{st['vertices']:,}", f"{st['faces']:,}",
                       f"{st['queries']:,} ({100 * st['query_fraction']:.1f} %)",

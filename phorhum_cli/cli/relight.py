@@ -16,6 +16,7 @@ def relight(
     frames: int = typer.Option(8, "--frames", help="Views in the turntable strip."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output directory."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+    albedo: Optional[str] = typer.Option(None, "--albedo", help="photo (de-lit photo on the seen side) or network (the albedo field alone); default: what the reconstruction chose (result.json)."),
 ) -> None:
     """New shaded colours a * s(n, l_new): relit mesh, front/back renders, turntable strip."""
     from phorhum_cli.errors import ConfigError
@@ -28,6 +29,10 @@ def relight(
 
     if (from_image is None) == (light_file is None):
         raise ConfigError("pass exactly one of --from IMAGE or --light light.json")
+    if albedo is not None:
+        from phorhum_cli.texture.photo_albedo import check_source
+
+        check_source(albedo)
     if not 1 <= frames <= 64:
         raise ConfigError(f"--frames {frames} must be between 1 and 64")
     record, _ = read_result_dir(result_dir)
@@ -40,7 +45,8 @@ def relight(
         code, source = load_light(light_file, model.cfg.illum_dim), str(light_file)
     with progress_callback() as cb:
         paths = relight_result_dir(result_dir, code, out or (result_dir / "relit"), model, dev,
-                                   frames=frames, light_source=source, overwrite=overwrite, progress=cb)
+                                   frames=frames, light_source=source, overwrite=overwrite, progress=cb,
+                                   albedo=albedo)
     for k in ("mesh_relit", "front", "back", "turntable", "textured_glb"):
         if k in paths:
             console.print(f"{k}: {paths[k]}")

@@ -76,15 +76,22 @@ class GroupLayout:
     placements: list[Placement] = field(default_factory=list)
 
 
-def load_subject(result_dir: Path) -> Subject:
-    """Read a result directory into a Subject; MeshError if it holds no usable mesh."""
+def load_subject(result_dir: Path, albedo: str | None = None) -> Subject:
+    """Read a result directory into a Subject; MeshError if it holds no usable mesh.
+
+    ``albedo``: ``photo`` or ``network`` per-vertex albedo (None: result.json's ``albedo``,
+    ``network`` for results older than the photo albedo)."""
     from ..texture.bake import read_result_dir
+    from ..texture.photo_albedo import check_source, surface_albedo
 
     result_dir = Path(result_dir)
     if not result_dir.is_dir():
         raise MeshError(f"subject {result_dir} is not a directory; pass result directories of "
                         "`phorhum reconstruct` or photos")
     record, surf = read_result_dir(result_dir)
+    if "albedo" in surf:
+        surf["albedo"] = surface_albedo(surf, check_source(albedo or record.get("albedo", "network")),
+                                        f"{result_dir}/surface.npz")
     for k in ("albedo", "normals"):
         if k not in surf or len(surf[k]) != len(surf["vertices"]):
             raise MeshError(f"{result_dir}/surface.npz has no per-vertex {k}; re-run `phorhum reconstruct`")

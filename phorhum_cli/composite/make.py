@@ -19,8 +19,11 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
                        layout: str | Path | None = None, checkpoint: str | Path | None = None,
                        light: str | Path | None = None, device: str = "auto", resolution: int = 256,
                        backend: str = "auto", overwrite: bool = False,
-                       progress: ProgressFn | None = None) -> dict[str, Path]:
+                       progress: ProgressFn | None = None, albedo: str | None = None) -> dict[str, Path]:
     """Compose ``subjects`` into ``scene`` and write ``out`` (.png) and its companions.
+
+    ``albedo``: ``photo`` or ``network`` for every subject (None: each result's own choice;
+    photos reconstructed on the fly use ``photo``).
 
     Photos among ``subjects`` are reconstructed on the fly (into a temporary folder). The light
     is the scene's code unless ``light`` (a light file) is given. Returns name -> path.
@@ -40,6 +43,10 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
     dev = resolve_device(device)
     if not subjects:
         raise ConfigError("pass at least one SUBJECT (a result directory or a photo)")
+    if albedo is not None:
+        from ..texture.photo_albedo import check_source
+
+        check_source(albedo)
     dirs, photos = [], []
     for s in subjects:
         s = Path(s)
@@ -64,11 +71,11 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
                 from ..pipeline import reconstruct
 
                 rec = reconstruct(s, work, checkpoint=checkpoint, resolution=resolution, device=str(dev),
-                                  progress=progress, model=model)
+                                  progress=progress, model=model, albedo=albedo or "photo")
                 order.append(Path(rec["out_dir"]))
             else:
                 order.append(s)
-        subs = [load_subject(d) for d in order]
+        subs = [load_subject(d, albedo) for d in order]
         names = [s.name for s in subs]
         if len(set(names)) != len(names):
             for i, s in enumerate(subs):
@@ -86,7 +93,17 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
         pic = compose(scene_rgb, subs, model, code, lay, dev, backend=backend)
         return write_group(pic, out, names, extra={"scene": str(scene),
                                                    "light": str(light) if light else "from scene",
+                                                   "albedo": [_albedo_of(d, albedo) for d in order],
                                                    "code": [float(c) for c in code]})
     finally:
         if work is not None:
             shutil.rmtree(work, ignore_errors=True)
+
+
+def _albedo_of(result_dir, albedo: str | None) -> str:
+    """The albedo source a subject was composited with."""
+    if albedo is not None:
+        return albedo
+    from ..texture.bake import read_result_dir
+
+    return read_result_dir(result_dir)[0].get("albedo", "network")

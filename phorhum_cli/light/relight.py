@@ -92,8 +92,12 @@ def relight_atlas(model, atlas_npz: Path, texture_png: Path, code: np.ndarray, d
 
 def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | Path, model,
                        device="cpu", frames: int = 8, size: int = 384, light_source: str | None = None,
-                       overwrite: bool = False, progress: ProgressFn | None = None) -> dict[str, Path]:
+                       overwrite: bool = False, progress: ProgressFn | None = None,
+                       albedo: str | None = None) -> dict[str, Path]:
     """Relight a reconstruction folder under ``code``; write into ``out_dir``; return name -> path.
+
+    ``albedo``: the per-vertex source relit, ``photo`` or ``network`` (None: result.json's
+    ``albedo``, ``network`` for older results); a baked atlas is relit as it was baked.
 
     Files: mesh_relit.glb (vertex colours, Y-up like mesh_shaded.glb), relit_front.png,
     relit_back.png, relit_turntable.png (``frames`` views), light.json, and, when the folder
@@ -110,6 +114,10 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     record, surf = read_result_dir(result_dir)
     if "albedo" not in surf or "normals" not in surf:
         raise OutputError(f"{result_dir}/surface.npz lacks albedo or normals; re-run `phorhum reconstruct`")
+    from ..texture.photo_albedo import check_source, surface_albedo
+
+    albedo = check_source(albedo or record.get("albedo", "network"))
+    surf["albedo"] = surface_albedo(surf, albedo, f"{result_dir}/surface.npz")
     if out_dir.exists() and not overwrite:
         raise OutputError(f"{out_dir} already exists; pass --overwrite or choose another -o")
     out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -155,6 +163,8 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
                 else:
                     p.unlink()
         (tmp / "relight.json").write_text(json.dumps({"format": "phorhum-relight/1", "result": str(result_dir),
-                                                      "light_source": light_source, "files": names}, indent=1))
+                                                      "light_source": light_source, "albedo": albedo,
+                                                      "atlas_albedo": record.get("atlas_albedo", "network") if "textured_glb" in names else None,
+                                                      "files": names}, indent=1))
         names["record"] = "relight.json"
     return {k: out_dir / n for k, n in names.items()}

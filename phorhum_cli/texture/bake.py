@@ -267,22 +267,34 @@ def resolve_model(record: dict, checkpoint, device, model):
 
 def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", progress: ProgressFn | None = None,
                     model=None, checkpoint: str | Path | None = None,
-                    max_faces: int = MAX_FACES) -> dict[str, Path]:
+                    max_faces: int = MAX_FACES, albedo: str | None = None) -> dict[str, Path]:
     """Bake the albedo atlas of a reconstruction folder in place; return name -> path.
 
-    Re-encodes ``input.png`` with ``model`` (or the checkpoint named in result.json) and
-    queries albedo per texel; writes mesh_textured.{glb,obj,mtl,png} and mesh_textured_atlas.npz
-    in the same Y-up frame as mesh_albedo.glb.
+    ``albedo`` ``network``: re-encodes ``input.png`` with ``model`` (or the checkpoint named in
+    result.json) and queries the albedo field per texel. ``photo``: the de-lit photo
+    (:mod:`.photo_albedo`, from ``photo.png``) sampled per texel at the full atlas size, the
+    colour-matched network albedo where the camera did not see. None: what result.json's
+    ``albedo`` says (``network`` for results older than the photo albedo). Writes
+    mesh_textured.{glb,obj,mtl,png} and mesh_textured_atlas.npz in the same Y-up frame as
+    mesh_albedo.glb, and records the source as result.json's ``atlas_albedo``.
     """
     import torch
 
     from ..io.images import load_image
+    from .photo_albedo import check_source, photo_albedo_of_result
 
     result_dir = Path(result_dir)
     record, surf = read_result_dir(result_dir)
+    albedo = check_source(albedo or record.get("albedo", "network"))
     device = torch.device(device) if not isinstance(device, torch.device) else device
-    model = resolve_model(record, checkpoint, device, model)
     fn = None
+    query_size = QUERY_SIZE
+    if albedo == "photo":
+        fn = photo_albedo_of_result(result_dir, surf)
+        query_size = size  # the photo has detail at every texel
+        model = None
+    else:
+        model = resolve_model(record, checkpoint, device, model)
     if model is not None:
         model = model.to(device).eval()
         body = None
@@ -293,12 +305,26 @@ def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", prog
         fn = model_albedo_fn(model, load_image(result_dir / "input.png"), device, body)
     baked = bake_albedo(surf["vertices"], surf["faces"], size=size, albedo_fn=fn,
                         vertex_albedo=surf.get("albedo"), normals=surf.get("normals"),
-                        max_faces=max_faces, progress=progress)
+                        max_faces=max_faces, query_size=query_size, progress=progress)
     offset = record.get("upright_offset")
     tf = upright_transform(offset) if offset is not None else None
     # The atlas npz keeps camera-frame vertices (relight and composite work in that frame).
     paths = write_textured(baked, result_dir, "mesh_textured", transform=tf)
+    _record_atlas_albedo(result_dir, record, albedo)
     return {f"mesh_textured_{k}" if k not in ("texture",) else "albedo_atlas": p for k, p in paths.items()}
+
+
+def _record_atlas_albedo(result_dir: Path, record: dict, albedo: str) -> None:
+    """Write ``atlas_albedo`` into result.json (atomically) when it changed."""
+    if record.get("atlas_albedo") == albedo:
+        return
+    from ..io.atomic import mkstemp
+
+    record = {**record, "atlas_albedo": albedo}
+    fd, tmp = mkstemp(prefix=".result.", suffix=".json", dir=result_dir)
+    with os.fdopen(fd, "w") as fh:
+        json.dump(record, fh, indent=1)
+    os.replace(tmp, result_dir / "result.json")
 
 
 def bake_mesh_file(mesh_path: str | Path, out_dir: str | Path, size: int = 2048,

@@ -1,0 +1,115 @@
+"""Albedo scores of one generated example for both sources, ``photo`` and ``network``.
+
+* **front, seen pixels**: every pixel whose camera ray hits the reconstruction and lies in the
+  true mask; the albedo there is queried per pixel (as bake queries per texel): the network's
+  albedo interpolated from the vertices, or the :class:`~phorhum_cli.texture.photo_albedo.PhotoAlbedo`
+  at the hit point. Against the true front albedo map; both images are black outside these
+  pixels, and PSNR / SSIM are taken over them.
+* **back**: the runner's convention (``back_albedo_*`` of :mod:`.runner`): both meshes turned
+  180 degrees, vertex albedo rendered, compared inside the union of the two masks.
+* **front, union**: the runner's ``albedo_*`` (vertex albedo render, union of the masks), for
+  comparison with the evaluation tables.
+
+The example's picture (256² for the generated split) plays the full-resolution photo; the
+network sees it at its own input size (128²), matted by the true mask as the runner does, and
+the true mask is the photo's matte.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import camera
+from ..config import MeshConfig
+from . import metrics as M
+
+
+def reconstruct_example(model, ex, resolution: int = 256, body: str = "fit", device="cpu", reconstruct=None):
+    """The :class:`~phorhum_cli.pipeline.Reconstruction` of ``ex`` (runner.Example), as the runner makes it."""
+    from ..pipeline import reconstruct_image
+    from .runner import example_body
+
+    run = reconstruct or reconstruct_image
+    net_in = ex.image
+    if getattr(getattr(model, "cfg", None), "input_matte", False):
+        net_in = np.where(ex.mask.astype(bool)[..., None], ex.image, np.uint8(255))
+    kw = {}
+    if getattr(getattr(model, "cfg", None), "prior", "ellipsoid") == "body":
+        kw["body"] = example_body(ex, body, device)
+    return run(model, net_in, MeshConfig(resolution=resolution), device, **kw)
+
+
+def score_albedo(rec, ex, cfg=None) -> tuple[dict, dict]:
+    """Score both albedo sources of the reconstruction ``rec`` of ``ex`` (runner.Example).
+
+    Returns (row: metric -> float, pictures: name -> (R, R, 3) float images).
+    """
+    from ..render.mesh_render import render_mesh, turn_around
+    from ..render.raycast import RayCaster
+    from ..texture.photo_albedo import PhotoAlbedo, PhotoAlbedoConfig
+    from .runner import _mesh
+
+    cfg = cfg or PhotoAlbedoConfig()
+    R = ex.image.shape[0]
+    mask = ex.mask.astype(bool)
+    row: dict = {"example": ex.name, "vertices": int(len(rec.vertices))}
+    if len(rec.faces) == 0:
+        return row, {}
+    pa = PhotoAlbedo(rec.vertices, rec.faces, rec.normals, rec.shading, rec.albedo, ex.image,
+                     mask.astype(np.float32), cfg)
+    gt = ex.albedo_front.astype(np.float32) / 255.0
+
+    # front, per pixel at the first hits
+    dirs = camera.ray_directions(R, R).reshape(-1, 3)
+    h = RayCaster(rec.vertices, rec.faces).first_hits(np.zeros_like(dirs), dirs)
+    hit = h.hit
+    pts = dirs[hit] * h.t[hit][:, None]
+    fv = rec.faces[h.face[hit]]
+    bary = h.bary[hit][:, :, None].astype(np.float32)
+    seen = hit.reshape(R, R) & mask
+    net_px = (rec.albedo[fv] * bary).sum(1)
+    photo_px, w_px = pa.query(pts, network_albedo=net_px)
+    front = {}
+    for name, vals in (("network", net_px), ("photo", photo_px)):
+        img = np.zeros((R * R, 3), np.float32)
+        img[hit] = vals
+        front[name] = img.reshape(R, R, 3) * seen[..., None]
+    gt_seen = gt * seen[..., None]
+    for name in ("network", "photo"):
+        row[f"{name}_front_psnr"] = M.psnr(gt_seen, front[name], seen)
+        row[f"{name}_front_ssim"] = M.ssim(gt_seen, front[name], seen)
+    row["seen_pixels"] = int(seen.sum())
+    wimg = np.zeros(R * R, np.float32)
+    wimg[hit] = w_px
+    row["photo_weight_mean"] = float(wimg.reshape(R, R)[seen].mean())
+
+    # back and front-union renders of vertex albedo
+    gt_mesh = _mesh(ex.vertices, ex.faces)
+    center = (gt_mesh.bounds[0] + gt_mesh.bounds[1]) / 2.0
+    gt_alb = ex.mesh_albedo.astype(np.float32) / 255.0
+    gt_back, gt_back_mask = render_mesh(turn_around(ex.vertices, center), ex.faces, gt_alb, R, R)
+    gt_back[~gt_back_mask] = 0.0
+    back_v = turn_around(rec.vertices, center)
+    pics = {"input": ex.image.astype(np.float32) / 255.0, "gt_front": gt_seen, "gt_back": gt_back}
+    vert = {"network": rec.albedo, "photo": pa.vertex_albedo()}
+    for name, va in vert.items():
+        img, m = render_mesh(back_v, rec.faces, va, R, R)
+        img[~m] = 0.0
+        union = gt_back_mask | m
+        row[f"{name}_back_psnr"] = M.psnr(gt_back, img, union)
+        row[f"{name}_back_ssim"] = M.ssim(gt_back, img, union)
+        fimg, fm = render_mesh(rec.vertices, rec.faces, va, R, R)
+        fimg[~fm] = 0.0
+        fu = mask | fm
+        row[f"{name}_front_union_psnr"] = M.psnr(gt * mask[..., None], fimg, fu)
+        pics[f"{name}_front"] = front[name]
+        pics[f"{name}_back"] = img
+    return row, pics
+
+
+def albedo_sheet(pics: dict) -> np.ndarray:
+    """One picture per example: input | true | network | photo, front row then back row: (2R, 4R, 3)."""
+    R = pics["input"].shape[0]
+    blank = np.ones((R, R, 3), np.float32)
+    top = [pics["input"], pics["gt_front"], pics["network_front"], pics["photo_front"]]
+    bot = [blank, pics["gt_back"], pics["network_back"], pics["photo_back"]]
+    return np.concatenate([np.concatenate(top, 1), np.concatenate(bot, 1)], 0)

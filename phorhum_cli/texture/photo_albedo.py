@@ -1,0 +1,381 @@
+"""Photo albedo: the seen side's colour taken from the full-resolution photo and de-lit.
+
+PHORHUM's image formation (paper §3, eq. 3) is I ≈ a ∘ s(n, l): the photo is the albedo times
+the shading of the estimated normals n under the estimated illumination code l. Dividing the
+photo by s(n, l) therefore gives the albedo of every surface point the camera sees, at the
+photo's resolution rather than the network's 128² input, and it relights consistently with
+any other light (a ∘ s(n, l') = I / s(n, l) ∘ s(n, l')).
+
+Per query point x (camera frame):
+
+* **seen?** the camera ray through x first hits the reconstructed mesh within
+  ``depth_tolerance`` of x (Embree, :mod:`phorhum_cli.render.raycast`);
+* **de-lit colour** ``clip(I(π(x)) / max(s, floor), 0, 1)``: I sampled bilinearly from the photo
+  kept in the crop's frame (:func:`crop_photo`; the crop transform of the detector, at the
+  photo's own resolution), s interpolated from the mesh's per-vertex s(n, l) of the input light;
+* **weight** w in [0, 1]: the view angle (``cos_lo`` → ``cos_hi``), the distance to the
+  reconstructed silhouette and the eroded matte (no background colour bleeds in), and 0 where the
+  photo is saturated (clipping hides the albedo);
+* **network albedo, colour-matched**: the network's albedo times a per-region gain, the
+  neighbourhood mean (in log space, over the ``match_neighbours`` nearest confidently seen
+  vertices) of de-lit / network. A region is thus the nearby seen surface: the back of a dark
+  suit takes the correction measured on its front, so it stays dark all round;
+* **result** ``w · de-lit + (1 − w) · matched network``: the blend hides the seam at the
+  silhouette, and the unseen side is the matched network albedo.
+
+:class:`PhotoAlbedo` is the one place this is computed: reconstruct's vertex colours, bake's
+per-texel atlas (it is an :data:`~phorhum_cli.texture.bake.AlbedoFn`), and through
+``surface.npz`` relight and composite.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import camera
+from ..errors import ConfigError, MeshError
+
+log = logging.getLogger(__name__)
+
+ALBEDO_SOURCES = ("photo", "network")
+"""Values of ``--albedo``: the de-lit photo on the seen side (default) or the network's field alone."""
+PHOTO_FILE = "photo.png"
+"""The photo in the crop's frame at its own resolution, written into every result folder."""
+MATTE_FILE = "photo_matte.png"
+"""The detector's person matte in the same frame (absent without a segmentation)."""
+
+
+@dataclass(frozen=True)
+class PhotoAlbedoConfig:
+    """Knobs of the photo albedo (defaults measured on the generated test split, eval/albedo/)."""
+
+    max_side: int = 2048
+    """Longest side, pixels, of the photo kept in the crop frame (a bigger window is downsampled)."""
+    depth_tolerance: float = 0.02
+    """Metres: a point is seen when the camera ray's first hit lies within this of it (bake's
+    texel points lie on a decimated copy of the mesh)."""
+    shading_floor: float = 0.08
+    """Shading below this is raised to it before dividing: deep shadow holds no albedo."""
+    cos_lo: float = 0.25
+    """View-angle cosine (n · towards camera) at and below which the photo gets no weight."""
+    cos_hi: float = 0.6
+    """View-angle cosine from which the photo gets full weight."""
+    edge_band: float = 0.012
+    """Share of the crop side over which the weight rises from the reconstructed silhouette inward."""
+    matte_erode: float = 0.006
+    """Share of the crop side the matte is eroded by before it weights the photo."""
+    saturation: float = 0.985
+    """Photo values above this (any channel) are clipped light: weight falls to 0 at 1.0."""
+    match_neighbours: int = 48
+    """Seen vertices whose de-lit / network ratio is averaged into a vertex's colour gain."""
+    match_min_weight: float = 0.5
+    """Only vertices seen with at least this weight measure the colour gain."""
+    gain_limit: float = 8.0
+    """Colour gains are clamped to [1 / gain_limit, gain_limit]."""
+
+    def __post_init__(self) -> None:
+        if not 64 <= self.max_side <= 8192:
+            raise ConfigError(f"photo max_side {self.max_side} must be in [64, 8192] pixels")
+        if not 0.0 < self.shading_floor < 1.0:
+            raise ConfigError(f"shading_floor {self.shading_floor} must be in (0, 1)")
+        if not -1.0 <= self.cos_lo < self.cos_hi <= 1.0:
+            raise ConfigError(f"need -1 <= cos_lo ({self.cos_lo}) < cos_hi ({self.cos_hi}) <= 1")
+        if self.depth_tolerance <= 0 or self.edge_band < 0 or self.matte_erode < 0:
+            raise ConfigError("depth_tolerance must be > 0, edge_band and matte_erode >= 0")
+        if self.match_neighbours < 1 or self.gain_limit < 1.0:
+            raise ConfigError(f"match_neighbours ({self.match_neighbours}) must be >= 1 and "
+                              f"gain_limit ({self.gain_limit}) >= 1")
+
+
+def check_source(albedo: str) -> str:
+    """Return ``albedo`` if it names a source (photo | network), else raise ConfigError."""
+    if albedo not in ALBEDO_SOURCES:
+        raise ConfigError(f"--albedo {albedo!r} is not a source; use one of {', '.join(ALBEDO_SOURCES)}")
+    return albedo
+
+
+def delight(photo: np.ndarray, shading: np.ndarray, floor: float = PhotoAlbedoConfig.shading_floor) -> np.ndarray:
+    """Return the de-lit albedo clip(I / max(s, floor), 0, 1): photo, shading (..., 3) -> (..., 3) float32.
+
+    ``photo`` in [0, 1] (float) or uint8.
+    """
+    I = np.asarray(photo, np.float32)
+    if np.asarray(photo).dtype == np.uint8:
+        I = I / 255.0
+    return np.clip(I / np.maximum(np.asarray(shading, np.float32), floor), 0.0, 1.0)
+
+
+def _smoothstep(lo: float, hi: float, x: np.ndarray) -> np.ndarray:
+    t = np.clip((x - lo) / max(hi - lo, 1e-9), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def crop_photo(image: np.ndarray, transform: dict | None, mask: np.ndarray | None = None,
+               max_side: int = PhotoAlbedoConfig.max_side) -> tuple[np.ndarray, np.ndarray | None]:
+    """The photo resampled to the crop's square frame at its own resolution: -> (photo (P, P, 3)
+    uint8, matte (P, P) float32 or None).
+
+    ``transform``: the detector's crop transform (``window`` = (x0, y0, side) in photo pixels);
+    None for a pre-cropped input, which is padded (white, centred) to a square like
+    :func:`~phorhum_cli.io.images.square_resize`. P = min(side, ``max_side``). ``mask``: the
+    detector's matte in the crop (any square size), resampled to P.
+    """
+    import cv2
+
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ConfigError(f"photo must be (H, W, 3), got {img.shape}")
+    if transform is None:
+        h, w = img.shape[:2]
+        s = max(h, w)
+        window = ((w - s) / 2.0, (h - s) / 2.0, float(s))
+    else:
+        window = tuple(float(v) for v in transform["window"])
+    side = window[2]
+    P = int(min(max_side, max(16, round(side))))
+    from ..detect.crop import warp_window
+
+    photo, _ = warp_window(img, window, P, (255, 255, 255))
+    matte = None
+    if mask is not None:
+        matte = cv2.resize(np.asarray(mask, np.float32), (P, P), interpolation=cv2.INTER_LINEAR)
+        matte = np.clip(matte, 0.0, 1.0)
+    return photo, matte
+
+
+def sample_bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear lookup of an (H, W, C) or (H, W) image at NDC positions uv (N, 2) (the camera's
+    convention: ±1 at the outer pixel edges); outside the image the edge value is repeated.
+    -> (N, C) or (N,) float32."""
+    H, W = image.shape[:2]
+    x = np.clip((uv[:, 0] + 1.0) * 0.5 * W - 0.5, 0.0, W - 1.0)
+    y = np.clip((uv[:, 1] + 1.0) * 0.5 * H - 0.5, 0.0, H - 1.0)
+    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    x1, y1 = np.minimum(x0 + 1, W - 1), np.minimum(y0 + 1, H - 1)
+    fx, fy = (x - x0).astype(np.float32), (y - y0).astype(np.float32)
+    img = np.asarray(image, np.float32)
+    if img.ndim == 3:
+        fx, fy = fx[:, None], fy[:, None]
+    top = img[y0, x0] * (1 - fx) + img[y0, x1] * fx
+    bot = img[y1, x0] * (1 - fx) + img[y1, x1] * fx
+    return top * (1 - fy) + bot * fy
+
+
+class PhotoAlbedo:
+    """Albedo of a reconstructed surface from its photo: call with points (N, 3) -> (N, 3).
+
+    vertices (V, 3) camera frame, faces (F, 3); per vertex ``normals`` (V, 3) unit, ``shading``
+    (V, 3) s(n, l) of the input light and ``network_albedo`` (V, 3) in [0, 1]; ``photo``
+    (P, P, 3) uint8 or float in [0, 1] in the crop frame (:func:`crop_photo`), ``matte``
+    (P, P) in [0, 1] or None.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, shading: np.ndarray,
+                 network_albedo: np.ndarray, photo: np.ndarray, matte: np.ndarray | None = None,
+                 cfg: PhotoAlbedoConfig = PhotoAlbedoConfig()) -> None:
+        from scipy.spatial import cKDTree
+
+        from ..render.raycast import RayCaster
+
+        self.cfg = cfg
+        self.vertices = np.asarray(vertices, np.float64)
+        self.faces = np.asarray(faces, np.int64)
+        V = len(self.vertices)
+        if len(self.faces) == 0 or V == 0:
+            raise MeshError("photo albedo needs a mesh with faces")
+        for name, a in (("normals", normals), ("shading", shading), ("network_albedo", network_albedo)):
+            if np.shape(a) != (V, 3):
+                raise ConfigError(f"{name} must be ({V}, 3) like the vertices, got {np.shape(a)}")
+        self.normals = np.asarray(normals, np.float32)
+        self.shading = np.asarray(shading, np.float32)
+        self.network_albedo = np.clip(np.asarray(network_albedo, np.float32), 0.0, 1.0)
+        ph = np.asarray(photo)
+        if ph.ndim != 3 or ph.shape[2] != 3 or ph.shape[0] != ph.shape[1]:
+            raise ConfigError(f"photo must be a square (P, P, 3) image in the crop frame, got {ph.shape}")
+        self.photo = ph.astype(np.float32) / 255.0 if ph.dtype == np.uint8 else ph.astype(np.float32)
+        self.caster = RayCaster(self.vertices, self.faces)
+        self.tree = cKDTree(self.vertices)
+        self.weight_map = self._weight_map(matte)
+        # colour gains from the vertices themselves: the seen ones measure de-lit / network
+        delit, w = self._seen(self.vertices)
+        self.vertex_weight = w
+        self.gain = self._gains(delit, w)
+        self._vertex_albedo = self._blend(delit, w, self.network_albedo * self.gain)
+
+    # -- image-space weight: reconstructed silhouette and matte -------------------------------
+    def _weight_map(self, matte) -> np.ndarray:
+        """(P, P) float32 in [0, 1]: 0 on and outside the reconstructed silhouette and the eroded
+        matte, rising to 1 over ``edge_band`` of the side inward."""
+        import cv2
+
+        P = self.photo.shape[0]
+        R = min(P, 512)
+        dirs = camera.ray_directions(R, R).reshape(-1, 3)
+        sil = self.caster.first_hits(np.zeros_like(dirs), dirs).hit.reshape(R, R)
+        dist = cv2.distanceTransform(np.pad(sil, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1] / R
+        w = _smoothstep(0.0, self.cfg.edge_band, dist - 0.5 / R) if self.cfg.edge_band > 0 else sil.astype(np.float32)
+        w = cv2.resize(w.astype(np.float32), (P, P), interpolation=cv2.INTER_LINEAR)
+        if matte is not None:
+            m = np.clip(np.asarray(matte, np.float32), 0.0, 1.0)
+            if m.shape != (P, P):
+                m = cv2.resize(m, (P, P), interpolation=cv2.INTER_LINEAR)
+            r = int(round(self.cfg.matte_erode * P))
+            if r > 0:
+                m = cv2.erode(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+            w = w * np.clip(2.0 * m - 1.0, 0.0, 1.0)  # confidence: 0 at matte 0.5, full at 1
+        return w.astype(np.float32)
+
+    # -- the seen side --------------------------------------------------------------------
+    def _seen(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """De-lit photo colour (N, 3) and its weight (N,) (0 where unseen) at points (N, 3)."""
+        cfg = self.cfg
+        p = np.asarray(points, np.float64)
+        N = len(p)
+        delit = np.zeros((N, 3), np.float32)
+        w = np.zeros(N, np.float32)
+        r = np.linalg.norm(p, axis=1)
+        ok = r > 1e-6
+        d = np.zeros_like(p)
+        d[ok] = p[ok] / r[ok, None]
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0:
+            return delit, w
+        h = self.caster.first_hits(np.zeros((len(idx), 3)), d[idx])
+        seen = h.hit & (r[idx] - h.t < cfg.depth_tolerance)
+        idx, face, bary = idx[seen], h.face[seen], h.bary[seen].astype(np.float32)
+        if len(idx) == 0:
+            return delit, w
+        fv = self.faces[face]  # (K, 3)
+        n = (self.normals[fv] * bary[:, :, None]).sum(1)  # (K, 3)
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-8)
+        s = (self.shading[fv] * bary[:, :, None]).sum(1)  # (K, 3)
+        cos = -np.einsum("kd,kd->k", n, d[idx].astype(np.float32))
+        uv = camera.project_np(p[idx])  # (K, 2)
+        col = sample_bilinear(self.photo, uv)  # (K, 3)
+        sat = 1.0 - _smoothstep(cfg.saturation, 1.0, col.max(1))
+        wk = _smoothstep(cfg.cos_lo, cfg.cos_hi, cos) * sample_bilinear(self.weight_map, uv) * sat
+        delit[idx] = delight(col, s, cfg.shading_floor)
+        w[idx] = np.clip(wk, 0.0, 1.0)
+        return delit, w
+
+    def _gains(self, delit: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Per vertex colour gain (V, 3): the weighted log-mean of de-lit / network over the
+        nearest confidently seen vertices (1 where nothing is seen)."""
+        from scipy.spatial import cKDTree
+
+        cfg = self.cfg
+        conf = np.flatnonzero(w >= cfg.match_min_weight)
+        V = len(self.vertices)
+        if len(conf) == 0:
+            log.warning("photo albedo: no surface is confidently seen; the network albedo is used as is")
+            return np.ones((V, 3), np.float32)
+        eps = 0.02
+        rho = np.log(delit[conf] + eps) - np.log(self.network_albedo[conf] + eps)  # (C, 3)
+        k = min(cfg.match_neighbours, len(conf))
+        _, nb = cKDTree(self.vertices[conf]).query(self.vertices, k=k, workers=1)
+        nb = nb.reshape(V, k)  # (V, k)
+        wt = w[conf][nb]  # (V, k)
+        g = np.einsum("vk,vkc->vc", wt, rho[nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
+        lim = np.log(cfg.gain_limit)
+        return np.exp(np.clip(g, -lim, lim)).astype(np.float32)
+
+    @staticmethod
+    def _blend(delit: np.ndarray, w: np.ndarray, matched: np.ndarray) -> np.ndarray:
+        w = w[:, None]
+        return np.clip(w * delit + (1.0 - w) * np.clip(matched, 0.0, 1.0), 0.0, 1.0).astype(np.float32)
+
+    # -- queries --------------------------------------------------------------------------
+    def vertex_albedo(self) -> np.ndarray:
+        """(V, 3) float32 photo albedo at the mesh's own vertices."""
+        return self._vertex_albedo
+
+    def query(self, points: np.ndarray, network_albedo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Photo albedo (N, 3) and photo weight (N,) at points (N, 3) on or near the surface.
+
+        ``network_albedo`` (N, 3): the network's albedo at the points (e.g. queried per texel);
+        default: interpolated from the 4 nearest vertices.
+        """
+        p = np.asarray(points, np.float64)
+        dist, nb = self.tree.query(p, k=min(4, len(self.vertices)), workers=1)
+        dist, nb = dist.reshape(len(p), -1), nb.reshape(len(p), -1)
+        iw = 1.0 / np.maximum(dist, 1e-5)
+        iw /= iw.sum(1, keepdims=True)  # (N, k)
+        gain = np.einsum("nk,nkc->nc", iw, self.gain[nb])
+        net = (np.einsum("nk,nkc->nc", iw, self.network_albedo[nb]) if network_albedo is None
+               else np.clip(np.asarray(network_albedo, np.float32), 0.0, 1.0))
+        delit, w = self._seen(p)
+        return self._blend(delit, w, net * gain), w
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return self.query(points)[0]
+
+
+def photo_albedo_of_result(result_dir: str | Path, surf: dict | None = None,
+                           cfg: PhotoAlbedoConfig = PhotoAlbedoConfig()) -> PhotoAlbedo:
+    """The :class:`PhotoAlbedo` of a reconstruction folder (surface.npz + photo.png
+    [+ photo_matte.png]); MeshError naming what is missing (an older result: re-run reconstruct)."""
+    from ..io.images import load_image
+    from .bake import read_result_dir
+
+    result_dir = Path(result_dir)
+    if surf is None:
+        _, surf = read_result_dir(result_dir)
+    if not (result_dir / PHOTO_FILE).exists():
+        raise MeshError(f"{result_dir} has no {PHOTO_FILE} (written by `phorhum reconstruct` since the photo "
+                        "albedo); re-run reconstruct, or pass --albedo network")
+    need = [k for k in ("normals", "shading") if k not in surf]
+    if need:
+        raise MeshError(f"{result_dir}/surface.npz lacks {', '.join(need)}; re-run `phorhum reconstruct`")
+    net = surf.get("albedo_network", surf.get("albedo"))
+    photo = load_image(result_dir / PHOTO_FILE)
+    matte = None
+    if (result_dir / MATTE_FILE).exists():
+        matte = load_image(result_dir / MATTE_FILE)[..., 0].astype(np.float32) / 255.0
+    return PhotoAlbedo(surf["vertices"], surf["faces"], surf["normals"], surf["shading"], net, photo, matte, cfg)
+
+
+def surface_albedo(surf: dict, albedo: str, where: str = "surface.npz") -> np.ndarray:
+    """The per-vertex albedo (V, 3) of a loaded surface.npz for source ``albedo`` (photo | network).
+
+    A result written before the photo albedo holds the network's albedo only: ``photo`` then
+    raises MeshError (re-run reconstruct).
+    """
+    check_source(albedo)
+    key = f"albedo_{albedo}"
+    if key in surf:
+        return surf[key]
+    if albedo == "network" and "albedo" in surf:
+        return surf["albedo"]  # older results: their albedo is the network's
+    raise MeshError(f"{where} has no {albedo} albedo; re-run `phorhum reconstruct`"
+                    + (" (the photo albedo is newer than this result) or pass --albedo network"
+                       if albedo == "photo" else ""))
+
+
+def attach_photo_albedo(rec, image: np.ndarray, transform: dict | None, mask: np.ndarray | None,
+                        source: str = "photo", cfg: PhotoAlbedoConfig = PhotoAlbedoConfig()) -> dict:
+    """Compute the photo albedo of a fresh :class:`~phorhum_cli.pipeline.Reconstruction` and, for
+    ``source`` ``photo``, make it the reconstruction's albedo (``rec.albedo``, ``rec.shaded``).
+
+    ``image`` (H, W, 3) uint8 is the full photo, ``transform`` the detector's crop transform
+    (None: ``image`` is the pre-cropped input), ``mask`` the detector's matte in the crop.
+    Returns what the result folder keeps: ``photo`` (P, P, 3) uint8, ``matte`` (P, P) float32 or
+    None, ``albedo_network`` and ``albedo_photo`` (V, 3) float32.
+    """
+    import time
+
+    check_source(source)
+    t = time.perf_counter()
+    photo, matte = crop_photo(image, transform, mask, cfg.max_side)
+    net = np.asarray(rec.albedo, np.float32)
+    pa = PhotoAlbedo(rec.vertices, rec.faces, rec.normals, rec.shading, net, photo, matte, cfg)
+    alb = pa.vertex_albedo()
+    if source == "photo":
+        rec.albedo = alb
+        rec.shaded = np.clip(alb * rec.shading, 0.0, 1.0).astype(np.float32)
+    rec.timings["photo_albedo_s"] = time.perf_counter() - t
+    log.info("photo albedo: %d x %d photo, %.0f %% of the vertices seen", photo.shape[1], photo.shape[0],
+             100.0 * float((pa.vertex_weight > 0).mean()))
+    return {"photo": photo, "matte": matte, "albedo_network": net, "albedo_photo": alb}

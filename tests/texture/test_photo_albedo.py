@@ -1,0 +1,247 @@
+"""Photo albedo (texture/photo_albedo.py): de-lighting I / s(n, l), visibility, colour matching
+of the unseen side, the matte edge, the full-resolution crop, and its use by reconstruct/bake."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from phorhum_cli import camera
+from phorhum_cli.errors import ConfigError, MeshError
+from phorhum_cli.render import sh as SH
+from phorhum_cli.render.raycast import RayCaster
+from phorhum_cli.texture.photo_albedo import (PhotoAlbedo, PhotoAlbedoConfig, crop_photo, delight,
+                                              sample_bilinear, surface_albedo)
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "heldout_test_ex000000.npz"
+CENTRE = np.array([0.0, 0.0, camera.SUBJECT_DISTANCE])
+LIGHT = np.array([0.3, -0.5, -1.0]) / np.linalg.norm([0.3, -0.5, -1.0])
+
+
+def lambert(n):
+    """A smooth test shading s(n): (N, 3) -> (N, 3)."""
+    s = 0.35 + 0.9 * np.clip(np.asarray(n) @ LIGHT, 0.0, None)
+    return np.repeat(s[:, None], 3, 1).astype(np.float32)
+
+
+def sphere(radius=0.5, sub=4):
+    m = trimesh.creation.icosphere(subdivisions=sub, radius=radius)
+    return m.vertices + CENTRE, m.faces, m.vertex_normals.astype(np.float32)
+
+
+def render_photo(albedo_fn, R=256, radius=0.5, sub=3, background=1.0):
+    """Supersampled photo of a sphere: (R, R, 3) float, coverage (R, R) float (the true matte)."""
+    v, f, _ = sphere(radius, 5)
+    caster = RayCaster(v, f)
+    off = (np.arange(sub) + 0.5) / sub - 0.5
+    img = np.zeros((R, R, 3))
+    cov = np.zeros((R, R))
+    jj, ii = np.meshgrid(np.arange(R), np.arange(R))
+    for oy in off:
+        for ox in off:
+            u = (2.0 * (jj + 0.5 + ox) / R - 1.0).ravel()
+            w = (2.0 * (ii + 0.5 + oy) / R - 1.0).ravel()
+            d = np.stack([u / camera.FOCAL, w / camera.FOCAL, np.ones_like(u)], 1)
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            h = caster.first_hits(np.zeros_like(d), d)
+            p = d[h.hit] * h.t[h.hit][:, None]
+            n = (p - CENTRE) / radius
+            col = np.full((len(d), 3), background)
+            col[h.hit] = np.clip(albedo_fn(p) * lambert(n), 0, 1)
+            img += col.reshape(R, R, 3)
+            cov += h.hit.reshape(R, R)
+    return (img / sub ** 2).astype(np.float32), (cov / sub ** 2).astype(np.float32)
+
+
+def test_delight_returns_the_true_albedo_of_a_generated_example():
+    """The formula on a generated picture with its true shading: a = I / s back within 1/255."""
+    z = np.load(DATA)
+    img, alb, mask = z["image"], z["albedo_front"].astype(np.float32) / 255.0, z["mask"] > 0
+    s = SH.shading(z["normal_front"].astype(np.float32), z["sh9"])
+    a = delight(img, s, floor=1e-3)
+    import cv2
+
+    inner = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)  # no antialiased edge
+    sel = inner & (img.max(-1) < 250) & (s.min(-1) > 0.08)  # not clipped, not in deep shadow
+    err = np.abs(a - alb)[sel]
+    assert sel.sum() > 4000
+    assert err.mean() < 1.0 / 255 and np.percentile(err, 99) < 4.0 / 255, (err.mean() * 255, np.percentile(err, 99) * 255)
+
+
+def test_photo_albedo_on_the_true_mesh_and_shading_of_a_generated_example():
+    """End to end through visibility, projection and per-vertex shading: the true surface and
+    true light give back the true front albedo where the photo is trusted (PSNR >= 25 dB)."""
+    z = np.load(DATA)
+    v, f = z["mesh_vertices"], z["mesh_faces"]
+    vn = np.asarray(trimesh.Trimesh(v, f, process=False).vertex_normals, np.float32)
+    pa = PhotoAlbedo(v, f, vn, SH.shading(vn, z["sh9"]).astype(np.float32), np.full((len(v), 3), 0.5, np.float32),
+                     z["image"], (z["mask"] > 0).astype(np.float32))
+    R = z["image"].shape[0]
+    dirs = camera.ray_directions(R, R).reshape(-1, 3)
+    h = RayCaster(v, f).first_hits(np.zeros_like(dirs), dirs)
+    out, w = pa.query(dirs[h.hit] * h.t[h.hit][:, None])
+    gt = z["albedo_front"].reshape(-1, 3)[h.hit] / 255.0
+    trusted = w > 0.9
+    assert trusted.mean() > 0.3
+    psnr = 10 * np.log10(1.0 / np.mean((out[trusted] - gt[trusted]) ** 2))
+    assert psnr >= 25.0, psnr
+
+
+def test_sphere_front_is_de_lit_and_a_dark_suit_stays_dark_behind():
+    """Photo of a dark (0.1) sphere, network albedo a wrong grey 0.5: the seen side comes back
+    at 0.1 and the unseen back, colour-matched, too."""
+    photo, cov = render_photo(lambda p: np.full((len(p), 3), 0.1))
+    v, f, n = sphere()
+    pa = PhotoAlbedo(v, f, n, lambert(n), np.full((len(v), 3), 0.5, np.float32), photo, cov)
+    alb = pa.vertex_albedo()
+    facing = -np.einsum("vd,vd->v", n, v / np.linalg.norm(v, axis=1, keepdims=True))
+    front, back = facing > 0.7, v[:, 2] > CENTRE[2] + 0.3
+    assert np.abs(alb[front] - 0.1).max() < 0.02
+    assert np.abs(alb[back] - 0.1).max() < 0.02, alb[back].max()
+    assert (pa.vertex_weight[back] == 0).all()
+
+
+def test_photo_detail_is_kept_per_query_point():
+    """A stripe print finer than the mesh: queried at points between vertices it comes back
+    (the photo is sampled per point, not interpolated from vertices)."""
+    def print_(p):
+        on = np.floor((p[:, 0] + 1.0) / 0.02).astype(int) % 2 == 0  # 1 cm stripes
+        return np.where(on[:, None], 0.7, 0.1)
+
+    photo, cov = render_photo(print_, R=512)
+    v, f, n = sphere(sub=3)  # ~6 cm between vertices
+    pa = PhotoAlbedo(v, f, n, lambert(n), np.full((len(v), 3), 0.4, np.float32), photo, cov)
+    R = 512
+    dirs = camera.ray_directions(R, R).reshape(-1, 3)
+    h = RayCaster(v, f).first_hits(np.zeros_like(dirs), dirs)
+    p = dirs[h.hit] * h.t[h.hit][:, None]
+    out, w = pa.query(p)
+    sel = w > 0.95
+    assert sel.sum() > 5000
+    truth = print_(p[sel])
+    assert np.abs(out[sel] - truth).mean() < 0.06
+    assert (out[sel, 0] < 0.2).mean() > 0.3 and (out[sel, 0] > 0.6).mean() > 0.3  # both stripes, sharp
+
+
+def test_matte_edge_does_not_bleed_the_background():
+    """Reconstruction 2 cm too big and a white background: without the silhouette, angle and
+    matte weights the rim takes the background's white; with them it stays dark."""
+    photo, cov = render_photo(lambda p: np.full((len(p), 3), 0.1))
+    v, f, n = sphere(radius=0.52)
+    net = np.full((len(v), 3), 0.1, np.float32)
+    alb = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov).vertex_albedo()
+    naive = PhotoAlbedoConfig(edge_band=0.0, matte_erode=0.0, cos_lo=-1.0, cos_hi=-0.99, saturation=0.999)
+    bled = PhotoAlbedo(v, f, n, lambert(n), net, photo, None, naive).vertex_albedo()
+    assert bled.max() > 0.8  # the test can fail: the naive division does bleed
+    assert alb.max() < 0.2, alb.max()
+
+
+def test_crop_photo_keeps_the_full_resolution_window():
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, (800, 1000, 3), dtype=np.uint8)
+    tf = {"scale": 512 / 600, "offset": [-100 * 512 / 600, -50 * 512 / 600], "window": [100.0, 50.0, 600.0], "size": 512}
+    photo, matte = crop_photo(image, tf, np.ones((512, 512), np.float32))
+    assert photo.shape == (600, 600, 3) and matte.shape == (600, 600)
+    assert np.array_equal(photo[10:700, 10:590][:500], image[60:560, 110:690][:, :580])
+    small, _ = crop_photo(image, tf, None, max_side=300)
+    assert small.shape == (300, 300, 3)
+    # no transform (pre-cropped input): padded to a square at its own size
+    sq, _ = crop_photo(image[:, :600], None)
+    assert sq.shape == (800, 800, 3) and np.array_equal(sq[:, 100:700], image[:, :600])
+
+
+def test_projection_samples_the_pixel_a_point_projects_to():
+    P = 300
+    img = np.zeros((P, P, 3), np.float32)
+    img[123, 45] = (1.0, 0.5, 0.25)
+    u, w = (2 * 45 + 1) / P - 1, (2 * 123 + 1) / P - 1
+    p = np.array([[u / camera.FOCAL * 2.7, w / camera.FOCAL * 2.7, 2.7]])
+    assert np.allclose(sample_bilinear(img, camera.project_np(p)), [[1.0, 0.5, 0.25]], atol=1e-5)
+
+
+def test_config_and_sources_are_checked():
+    with pytest.raises(ConfigError, match="cos_lo"):
+        PhotoAlbedoConfig(cos_lo=0.7, cos_hi=0.5)
+    old = {"albedo": np.zeros((4, 3))}
+    assert surface_albedo(old, "network") is old["albedo"]
+    with pytest.raises(MeshError, match="--albedo network"):
+        surface_albedo(old, "photo")
+    with pytest.raises(ConfigError, match="photo, network"):
+        surface_albedo(old, "painted")
+
+
+def test_bake_photo_atlas_carries_the_photo_print(tmp_path):
+    """bake --albedo photo on a result folder: the atlas holds the photo's 1 cm checker; the
+    network bake of the same folder does not; result.json records the source."""
+    from phorhum_cli.io.images import save_png
+    from phorhum_cli.texture import bake_result_dir
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from result_fixture import make_result_dir
+
+    d = make_result_dir(tmp_path, sub=4)
+    with np.load(d / "surface.npz") as z:
+        surf = {k: z[k] for k in z.files}
+    surf["shading"] = np.ones_like(surf["shading"])
+    surf["albedo_network"] = surf["albedo"]
+    np.savez(d / "surface.npz", **surf)
+    P = 512
+    jj, ii = np.meshgrid(np.arange(P), np.arange(P))
+    checker = ((jj // 8 + ii // 8) % 2).astype(np.float32)
+    save_png(d / "photo.png", np.repeat((0.05 + 0.75 * checker)[..., None], 3, -1))
+    bake_result_dir(d, size=256, albedo="photo")
+    from phorhum_cli.io.images import load_image
+
+    tex = load_image(d / "mesh_textured.png").astype(np.float32) / 255.0
+    assert json.loads((d / "result.json").read_text())["atlas_albedo"] == "photo"
+    dark, light = (tex[..., 0] < 0.15).mean(), (tex[..., 0] > 0.7).mean()
+    assert dark > 0.05 and light > 0.05, (dark, light)
+    bake_result_dir(d, size=256, albedo="network")
+    net = load_image(d / "mesh_textured.png").astype(np.float32) / 255.0
+    assert json.loads((d / "result.json").read_text())["atlas_albedo"] == "network"
+    assert not ((net[..., 0] < 0.15).mean() > 0.05 and (net[..., 0] > 0.7).mean() > 0.05)
+
+
+PHORHUM = [sys.executable, "-m", "phorhum_cli"]
+
+
+def run(*args):
+    return subprocess.run([*PHORHUM, *map(str, args)], capture_output=True, text=True,
+                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
+
+
+def test_reconstruct_keeps_both_albedos_and_records_the_choice(tmp_path, tiny_checkpoint, person_image):
+    r = run("reconstruct", person_image, "-c", tiny_checkpoint, "--no-detect", "-o", tmp_path / "a", "-r", "64")
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "a" / "person"
+    rec = json.loads((out / "result.json").read_text())
+    assert rec["albedo"] == "photo" and rec["files"]["photo"] == "photo.png"
+    from PIL import Image
+
+    assert Image.open(out / "photo.png").size == (96, 96)  # the input's own resolution, not 32²
+    s = np.load(out / "surface.npz")
+    assert np.array_equal(s["albedo"], s["albedo_photo"]) and s["albedo_network"].shape == s["albedo"].shape
+    r = run("reconstruct", person_image, "-c", tiny_checkpoint, "--no-detect", "-o", tmp_path / "b", "-r", "64",
+            "--albedo", "network")
+    assert r.returncode == 0, r.stderr
+    s = np.load(tmp_path / "b" / "person" / "surface.npz")
+    assert np.array_equal(s["albedo"], s["albedo_network"])
+    assert json.loads((tmp_path / "b" / "person" / "result.json").read_text())["albedo"] == "network"
+
+
+@pytest.mark.parametrize("cmd", ["reconstruct", "bake", "relight"])
+def test_bad_albedo_source_is_one_line_and_exit_2(tmp_path, tiny_checkpoint, person_image, cmd):
+    if cmd == "reconstruct":
+        args = (person_image, "-c", tiny_checkpoint, "--no-detect", "-o", tmp_path)
+    elif cmd == "bake":
+        args = (tmp_path,)
+    else:
+        args = (tmp_path, "--light", tmp_path / "l.json")
+    r = run(cmd, *args, "--albedo", "painted")
+    assert r.returncode == 2, r.stderr
+    lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
+    assert len(lines) == 1 and "photo, network" in lines[0], r.stderr
