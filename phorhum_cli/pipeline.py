@@ -333,6 +333,14 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             record["files"].update({k: Path(v).name for k, v in baked.items()})
             record["timings"]["bake_s"] = time.perf_counter() - t
             (tmp / "result.json").write_text(json.dumps(record, indent=1))
+        if body_fit is not None:  # the reconstruction rigged with its body (after the bake: it uses the atlas)
+            from .avatar.animation import rig_result_dir
+
+            t = time.perf_counter()
+            rig_result_dir(tmp, overwrite=True, body=body_model)
+            record["files"]["avatar"] = "avatar.glb"
+            record["timings"]["rig_s"] = time.perf_counter() - t
+            (tmp / "result.json").write_text(json.dumps(record, indent=1))
     record["out_dir"] = str(target)
     return record
 

@@ -21,7 +21,7 @@ app = typer.Typer(
 
 # name -> module in phorhum_cli.cli; each module defines ``register(app)``.
 COMMANDS = ["reconstruct", "detect", "fit", "bake", "light", "relight", "composite", "view",
-            "synth", "train", "evaluate", "info"]
+            "rig", "animate", "synth", "train", "evaluate", "info"]
 
 
 def _register_all() -> None:
