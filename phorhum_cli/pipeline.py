@@ -351,7 +351,7 @@ GROUP_FORMAT = "phorhum-group/1"
 def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", checkpoint: str | Path | None = None,
                       resolution: int = 256, device: str = "auto", fmt: str = "glb", texture: bool = False,
                       texture_size: int = 2048, overwrite: bool = False, progress: ProgressFn | None = None,
-                      model=None, config=None, albedo: str = "photo") -> dict:
+                      model=None, config=None, fov_y_deg: float | None = None, albedo: str = "photo") -> dict:
     """Reconstruct every person of a group photo; return the group record (group.json).
 
     People are found by ``detect.crop_group`` (``config``: its ``GroupConfig`` thresholds) and
@@ -360,6 +360,11 @@ def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", check
     ``group.json`` (box, mask files, crop transform, result folder per person, and
     the people skipped with why). Each crop is then reconstructed by :func:`reconstruct` into
     ``out_dir/<stem>_person<i>/``. Existing folders are kept unless ``overwrite``.
+
+    Each person also gets a ``placement`` in the photo's own camera (``composite.placement``:
+    vertical field of view ``fov_y_deg``, phorhum's 43.6 degrees unless given), from its fitted
+    body's distance, with everyone whose feet are in the picture stood on one ground plane;
+    ``phorhum composite`` reads these to put the group back together.
     """
     import os
 
@@ -390,7 +395,14 @@ def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", check
                            "crop": f"{name}.png", "mask": f"{name}_mask.png", "transform": c.transform,
                            "full_height": round(float(c.full_height), 2), "partial": c.partial,
                            "result": None})
+    import hashlib
+
+    from .composite.placement import PhotoCamera, align_to_ground, composite_placement, person_placement
+
+    cam = PhotoCamera.from_fov(image.shape[1], image.shape[0], fov_y_deg)
     record = {"format": GROUP_FORMAT, "image": str(image_path), "count": len(people), "people": people,
+              "image_sha256": hashlib.sha256(image_path.read_bytes()).hexdigest(),
+              "camera": cam.record(), "ground_m": None,
               "skipped": [{"box": [round(float(v), 2) for v in s.box], "score": round(float(s.score), 3),
                            "reason": s.reason} for s in skipped]}
 
@@ -407,6 +419,29 @@ def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", check
                           overwrite=overwrite, progress=progress, model=model, albedo=albedo)
         p["result"] = Path(rec["out_dir"]).name
         p["stats"], p["seconds"] = rec["stats"], round(sum(rec["timings"].values()), 2)
+        p["placement"] = person_placement(p["transform"], cam, _result_vertices(rec["out_dir"]),
+                                          _body_translation(rec["out_dir"]))
+        write_record()
+    if people:
+        record["ground_m"] = align_to_ground([p["placement"] for p in people], [not p["partial"] for p in people])
+        for p in people:
+            p["composite"] = composite_placement(p["placement"])
         write_record()
     record["out_dir"] = str(group_dir)
     return record
+
+
+def _result_vertices(result_dir) -> np.ndarray:
+    """(V, 3) camera-frame vertices of a reconstruction folder."""
+    with np.load(Path(result_dir) / "surface.npz") as z:
+        return z["vertices"]
+
+
+def _body_translation(result_dir) -> np.ndarray | None:
+    """(3,) the fitted body's translation (m, crop camera) of a reconstruction, or None without a fit."""
+    path = Path(result_dir) / "body.json"
+    if not path.exists():
+        return None
+    from .body.params import read_body
+
+    return np.asarray(read_body(path)[0].translation, np.float64)

@@ -26,6 +26,8 @@ def reconstruct(
                                     "each, numbered left to right, and OUT/<image name>_group/group.json."),
     min_height: float = typer.Option(64.0, "--min-height", help="With --all: skip people shorter than this, pixels."),
     albedo: str = typer.Option("photo", "--albedo", help="photo: the seen side de-lit from the full-resolution photo (I / s(n, l)), the network's colour-matched albedo elsewhere; network: the albedo field alone."),
+    fov: Optional[float] = typer.Option(None, "--fov", help="With --all: the group photo's vertical field of view in degrees "
+                                        "(default phorhum's 43.6), for the people's placement in group.json."),
 ) -> None:
     """Reconstruct a complete 3D person (geometry, albedo, shading, light) from each photo.
 
@@ -58,7 +60,7 @@ def reconstruct(
             with progress_callback() as cb:
                 grp = reconstruct_group(image, out, checkpoint=checkpoint, resolution=resolution, device=device,
                                         fmt=fmt, texture=texture, texture_size=texture_size, overwrite=overwrite,
-                                        progress=cb, model=model, config=cfg,
+                                        progress=cb, model=model, config=cfg, fov_y_deg=fov,
                                         albedo=albedo)
             console.print(f"{image}: {grp['count']} {'person' if grp['count'] == 1 else 'people'}"
                           f"{', skipped ' + str(len(grp['skipped'])) if grp['skipped'] else ''} -> {grp['out_dir']}")

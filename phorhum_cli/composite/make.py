@@ -47,6 +47,15 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
         from ..texture.photo_albedo import check_source
 
         check_source(albedo)
+    group = None
+    if any((Path(s) / "group.json").is_file() for s in subjects):
+        # a `reconstruct --all` group folder: its people, where they stood in the group photo
+        from .placement import read_group
+
+        if len(subjects) != 1:
+            raise ConfigError("a group folder (with group.json) must be the only SUBJECT; "
+                              "composite its people one by one to mix them with others")
+        group, subjects = read_group(subjects[0])
     dirs, photos = [], []
     for s in subjects:
         s = Path(s)
@@ -87,17 +96,40 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
             from ..errors import InputImageError
             raise InputImageError(f"scene {scene} is only {W}x{H} pixels; a group picture needs at least "
                                   f"{MIN_SCENE_SIDE}x{MIN_SCENE_SIDE}")
-        lay = auto_layout(subs, W, H)
+        if group is not None:
+            from .placement import group_layout
+
+            same = _same_file(scene, group.get("image")) or _sha256(scene) == group.get("image_sha256")
+            lay = group_layout(group, subs, W, H, same_photo=same)
+            log.info("group layout from %s (%s)", group.get("image"),
+                     "its own photo: everyone where they stood" if same else "another scene: relative placement kept")
+        else:
+            lay = auto_layout(subs, W, H)
         if layout is not None:
             lay = parse_layout(Path(layout), subs, lay)
         pic = compose(scene_rgb, subs, model, code, lay, dev, backend=backend)
-        return write_group(pic, out, names, extra={"scene": str(scene),
+        extra_group = {} if group is None else {"group": group.get("image"), "group_same_photo": same}
+        return write_group(pic, out, names, extra={**extra_group, "scene": str(scene),
                                                    "light": str(light) if light else "from scene",
                                                    "albedo": [_albedo_of(d, albedo) for d in order],
                                                    "code": [float(c) for c in code]})
     finally:
         if work is not None:
             shutil.rmtree(work, ignore_errors=True)
+
+
+def _same_file(a, b) -> bool:
+    """Whether paths ``a`` and ``b`` name one existing file."""
+    try:
+        return b is not None and Path(a).resolve().samefile(Path(b).resolve())
+    except OSError:
+        return False
+
+
+def _sha256(path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _albedo_of(result_dir, albedo: str | None) -> str:
