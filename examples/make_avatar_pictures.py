@@ -1,0 +1,40 @@
+"""README pictures of avatars: a real photo's reconstruction re-posed to the A-pose and a
+walking step, from the front and the side (examples/pictures/avatar_poses.png), and the strip
+of `phorhum animate` (examples/pictures/avatar_strip.png).
+
+Run: .venv/bin/phorhum reconstruct examples/pifu_ryota.png -o /tmp/avatar_work --texture
+     .venv/bin/python examples/make_avatar_pictures.py /tmp/avatar_work/pifu_ryota
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    from PIL import Image
+
+    from phorhum_cli.avatar.pose import NAMED_POSES
+    from phorhum_cli.avatar.render import render_view
+    from phorhum_cli.avatar.rig import repose, rig_result
+    from phorhum_cli.body.model import get_body
+
+    result = Path(sys.argv[1])
+    out = Path(__file__).resolve().parent / "pictures"
+    body = get_body()
+    av = rig_result(result, body)
+    (a_pose, walk), _, _ = repose(av, [NAMED_POSES["a-pose"], NAMED_POSES["walk"]], body)
+    colors = av.vertex_colors()
+    frames = [av.vertices, a_pose, walk]
+    ext = np.max([f.max(0) - f.min(0) for f in frames], 0)
+    crop = np.asarray(Image.open(result / "input.png").convert("RGB").resize((360, 360)))
+    top = [crop] + [render_view(f, av.faces, colors, "front", 360, ext) for f in frames]
+    bottom = [np.full_like(crop, 255)] + [render_view(f, av.faces, colors, "side", 360, ext) for f in frames]
+    Image.fromarray(np.concatenate([np.concatenate(top, 1), np.concatenate(bottom, 1)], 0)).save(out / "avatar_poses.png")
+    print(out / "avatar_poses.png")
+
+
+if __name__ == "__main__":
+    main()
