@@ -72,8 +72,11 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
     ``body``: the fitted body as a :class:`~phorhum_cli.body.field.BodySDF` (depth-normalised,
     in this crop's camera), required by body-prior networks.
     """
-    from .geometry.octree import extract_mesh
+    from .geometry.octree import Prior, extract_mesh
     from .io.images import square_resize
+    from .io.memory import keep_freed_memory
+
+    keep_freed_memory()  # query batches reuse freed buffers instead of faulting pages in again
 
     device = torch.device(device)
     model = model.to(device).eval()
@@ -92,12 +95,16 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
             p = torch.from_numpy(points).to(device)[None]  # (1, N, 3)
             return model.query_sdf(enc, p)[0].float().cpu().numpy()
 
-    mesh = extract_mesh(sdf, mesh_cfg, progress=progress)
+    prior = None
+    if body is not None and model.cfg.prior == "body":
+        # sdf = d_body + r tanh(f / r): no surface farther than r from the body
+        prior = Prior(body.distance, model.cfg.body_residual * abs(model.field.residual_scale))
+    mesh = extract_mesh(sdf, mesh_cfg, progress=progress, prior=prior)
     mesh.vertices, mesh.faces = drop_floaters(mesh.vertices, mesh.faces, body=body)
     t2 = time.perf_counter()
     V = len(mesh.vertices)
     if V:
-        albedo, grad = _batched_query(model, enc, mesh.vertices, device, 65536, normals=True)
+        albedo, grad = _batched_query(model, enc, mesh.vertices, device, 32768, normals=True)
         nrm = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-8)
         with torch.no_grad():
             s = model.shade(torch.from_numpy(nrm).float().to(device)[None], enc.code)[0].cpu().numpy()
@@ -113,6 +120,8 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         code=enc.code[0].detach().cpu().numpy().astype(np.float32), image=crop,
         timings={"encode_s": t1 - t0, "octree_s": t2 - t1, "colour_s": t3 - t2},
         stats={"queries": mesh.stats.queries, "dense_queries": mesh.stats.dense_queries,
+               "body_band_queries": mesh.stats.prior_queries,
+               "full_grid_fraction": mesh.stats.queries / (mesh_cfg.resolution + 1) ** 3,
                "query_fraction": mesh.stats.fraction, "vertices": V, "faces": int(len(mesh.faces))},
     )
 

@@ -22,6 +22,22 @@ N_FEATURES = 7
 """Channels of :meth:`BodySDF.features`: d, n (3), r (3)."""
 
 _K: dict = {}
+PARALLEL_MIN_POINTS = 8192
+"""Closest-point queries are split over threads only when each thread gets at least this many."""
+_POOL: dict = {}
+
+
+def _pool(threads: int):
+    """A thread pool of ``threads`` workers, made once per size and process (a forked data
+    loader worker must not inherit its parent's pool: its threads do not survive the fork)."""
+    import os
+
+    key = (os.getpid(), threads)
+    if key not in _POOL:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL[key] = ThreadPoolExecutor(threads, thread_name_prefix="body-closest")
+    return _POOL[key]
 
 
 def _kernel():
@@ -83,8 +99,6 @@ class BodySDF:
         """points (N, 3) -> (closest point (N, 3), normal (N, 3), canonical (N, 3), sign (N,),
         hit (N,) bool); points beyond max_dist get their own position, a zero normal, zero
         canonical coordinates, sign +1 and hit False."""
-        k = _kernel()
-        wp = k["wp"]
         n = len(points)
         p = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
         if n == 0:
@@ -93,11 +107,7 @@ class BodySDF:
         finite = np.isfinite(p).all(1)
         if not finite.all():  # a ray that left the volume: never hand Warp's BVH a NaN
             p = np.where(finite[:, None], p, np.float32(1e3))
-        face = wp.zeros(n, dtype=wp.int32)
-        uv = wp.zeros(n, dtype=wp.vec2)
-        sign = wp.zeros(n, dtype=wp.float32)
-        wp.launch(k["closest"], dim=n, inputs=[self.mesh.id, wp.array(p, dtype=wp.vec3), self.max_dist, face, uv, sign])
-        f, uv, s = face.numpy(), uv.numpy(), sign.numpy()
+        f, uv, s = self._query(p)
         hit = f >= 0
         tri = self.faces[np.where(hit, f, 0)]  # (N, 3)
         w = np.stack([uv[:, 0], uv[:, 1], 1.0 - uv[:, 0] - uv[:, 1]], 1)[..., None]  # (N, 3, 1) barycentric
@@ -111,6 +121,36 @@ class BodySDF:
         can = np.where(hit[:, None], interp(self.canonical), 0.0)
         return (c.astype(np.float32), nrm.astype(np.float32), can.astype(np.float32),
                 np.where(hit, s, 1.0).astype(np.float32), hit)
+
+    def _query(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Warp's closest-point query: p (N, 3) float32 -> (face (N,) int32, -1 beyond max_dist;
+        uv (N, 2) barycentric; sign (N,)). Warp runs CPU kernels on one thread, but releases the
+        GIL: large queries are split over torch's thread count (the meshing's body distances
+        were a fifth of its time on one core)."""
+        k = _kernel()
+        wp = k["wp"]
+
+        def run(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            m = len(q)
+            face = wp.zeros(m, dtype=wp.int32)
+            uv = wp.zeros(m, dtype=wp.vec2)
+            sign = wp.zeros(m, dtype=wp.float32)
+            wp.launch(k["closest"], dim=m, inputs=[self.mesh.id, wp.array(q, dtype=wp.vec3), self.max_dist,
+                                                   face, uv, sign])
+            return face.numpy(), uv.numpy(), sign.numpy()
+
+        threads = min(torch.get_num_threads(), len(p) // PARALLEL_MIN_POINTS)
+        if threads < 2:
+            return run(p)
+        parts = list(_pool(threads).map(run, np.array_split(p, threads)))
+        return tuple(np.concatenate([r[i] for r in parts]) for i in range(3))
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance to the body at points (N, 3) -> (N,) float32, clamped to +-max_dist
+        like the ``d`` of :meth:`features` (1-Lipschitz: what the octree's body band needs)."""
+        c, _, _, s, hit = self.closest(points)
+        d = s * np.linalg.norm(np.asarray(points, np.float32).reshape(-1, 3) - c, axis=1)
+        return np.where(hit, np.clip(d, -self.max_dist, self.max_dist), self.max_dist).astype(np.float32)
 
     def features(self, points: torch.Tensor) -> torch.Tensor:
         """Body features at points (N, 3) -> (N, 7): [d, n, r]; d is differentiable in points."""

@@ -6,10 +6,17 @@
    level set, or whose smallest |sdf| is within ``band`` cell diagonals, are split into 8;
    every other grid point takes the trilinear interpolation of the coarser level (the sign
    there is certain, so marching cubes emits nothing from it).
-3. Marching cubes at level 0 (scikit-image) on the final grid.
+3. At the finest level the band is narrower (:data:`FINAL_BAND`) and the surface is followed
+   instead: every finest cell that shares a face crossed by the zero level with an exact cell
+   is evaluated too, until no exact cell has such a face left (:func:`_follow_surface`). Each
+   connected piece of the surface that the coarse levels found is then complete: all corners
+   of all its cells are exact, whatever the field's Lipschitz constant, and the finest level
+   no longer pays for a Lipschitz margin around it (it was most of the queries).
+4. Marching cubes at level 0 (scikit-image) on the final grid.
 
 Every cell that contains surface at the finest level has all 8 corners evaluated exactly, so
-the mesh equals the dense-grid mesh wherever the band holds (tests assert this).
+the mesh equals the dense-grid mesh for every piece of surface the coarser levels see (tests
+assert this on analytic shapes and on the shipped network).
 """
 from __future__ import annotations
 
@@ -25,6 +32,16 @@ from .. import camera
 from ..config import MeshConfig
 
 log = logging.getLogger(__name__)
+
+FINAL_BAND = 0.25
+"""``band`` of the last refinement (cells of twice the final voxel): surface following completes
+what it misses next to the surface, so it only has to catch pieces of surface that the coarser
+grid does not resolve (thinner than two voxels where it crosses)."""
+
+_CORNERS = np.stack(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij"), -1).reshape(8, 3)
+"""(8, 3) corner offsets of a cell; corner k = (i, j, l) is bit pattern 4 i + 2 j + l."""
+_FACES = [(a, side, np.flatnonzero(_CORNERS[:, a] == side)) for a in range(3) for side in (0, 1)]
+"""(axis, side, the 4 corners on that face) for the 6 faces of a cell."""
 
 SdfFn = Callable[[np.ndarray], np.ndarray]
 """Batch SDF: points (N, 3) float32 -> distances (N,) float32."""
@@ -42,6 +59,8 @@ class OctreeStats:
     levels: int
     bounds: np.ndarray
     """(2, 3) box the final grid covers."""
+    prior_queries: int = 0
+    """Evaluations of the prior's distance (cell centres tested; not SDF queries)."""
 
     @property
     def fraction(self) -> float:
@@ -79,7 +98,78 @@ def _cells_to_refine(values: np.ndarray, cell: float, band: float) -> np.ndarray
     return straddle | near
 
 
-def find_bounds(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+def _follow_surface(sdf: SdfFn, values: np.ndarray, known: np.ndarray, seeds: np.ndarray,
+                    origin: np.ndarray, voxel: float, batch: int) -> int:
+    """Make every cell of the surface pieces through ``seeds`` exact, in place.
+
+    values, known (X+1, Y+1, Z+1) the finest grid and which of its points are exact; seeds
+    (K, 3) cells whose 8 corners are exact. Repeatedly, every cell across a face of a done cell
+    on which the 4 corner values straddle 0 gets its corners evaluated. Marching cubes puts
+    surface on a face exactly when its corners straddle 0, so the done cells end up closed
+    under "the surface continues into the next cell". Returns the number of SDF queries.
+    """
+    cells = np.array(values.shape) - 1
+    done = np.zeros(tuple(cells), dtype=bool)
+    front = seeds
+    done[front[:, 0], front[:, 1], front[:, 2]] = True
+    queries = 0
+    while len(front):
+        c = front[:, None, :] + _CORNERS[None]  # (K, 8, 3)
+        v = values[c[..., 0], c[..., 1], c[..., 2]]  # (K, 8) exact
+        nxt = []
+        for axis, side, corners in _FACES:
+            f = v[:, corners]
+            cross = (f.min(1) <= 0) & (f.max(1) >= 0)
+            n = front[cross].copy()
+            n[:, axis] += 1 if side else -1
+            ok = (n[:, axis] >= 0) & (n[:, axis] < cells[axis])
+            nxt.append(n[ok])
+        n = np.concatenate(nxt)
+        n = n[~done[n[:, 0], n[:, 1], n[:, 2]]]
+        if not len(n):
+            break
+        lin = np.unique(np.ravel_multi_index(n.T, tuple(cells)))
+        front = np.stack(np.unravel_index(lin, tuple(cells)), 1)  # (K', 3) new cells
+        done[front[:, 0], front[:, 1], front[:, 2]] = True
+        pts = (front[:, None, :] + _CORNERS[None]).reshape(-1, 3)
+        lin = np.unique(np.ravel_multi_index(pts.T, values.shape))
+        lin = lin[~known.ravel()[lin]]
+        if len(lin):
+            todo = np.stack(np.unravel_index(lin, values.shape), 1)
+            values[todo[:, 0], todo[:, 1], todo[:, 2]] = _eval_batched(sdf, _grid_points(origin, voxel, todo), batch)
+            known[todo[:, 0], todo[:, 1], todo[:, 2]] = True
+            queries += len(lin)
+    return queries
+
+
+@dataclass(frozen=True)
+class Prior:
+    """What is known about the SDF before querying it: |sdf(x) - distance(x)| <= reach
+    everywhere, with ``distance`` 1-Lipschitz (the body prior: the fitted body's signed distance
+    and the residual bound r of r tanh(f / r)). A cell whose centre has |distance| above reach
+    plus half its diagonal holds no surface (the sign of the SDF is that of ``distance`` all
+    over it) and is never refined, whatever the learned field does there."""
+
+    distance: SdfFn
+    """points (N, 3) float32 -> (N,) float32, 1-Lipschitz."""
+    reach: float
+    """Bound (m) of |sdf - distance|."""
+
+
+def _drop_certain(refine: np.ndarray, lo: np.ndarray, step: np.ndarray, prior: Prior | None) -> int:
+    """Clear, in place, the cells of ``refine`` (n, n, n) bool (cell (i, j, k) spans lo + (i, j, k)
+    * step, step (3,)) that ``prior`` proves empty. Returns the distance queries spent."""
+    if prior is None or not refine.any():
+        return 0
+    ci = np.argwhere(refine)  # (M, 3)
+    d = prior.distance((lo + (ci + 0.5) * step).astype(np.float32))  # (M,) at the centres
+    empty = np.abs(d) > prior.reach + 0.5 * float(np.linalg.norm(step))
+    refine[tuple(ci[empty].T)] = False
+    return len(ci)
+
+
+def find_bounds(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = None,
+                prior: Prior | None = None) -> tuple[np.ndarray, int]:
     """Probe the volume at cfg.coarse_resolution and return the surface's (2, 3) bounding box
     (with margin, clipped to the volume) and the number of queries spent."""
     vol = camera.box_bounds() if bounds is None else np.asarray(bounds, dtype=np.float64)
@@ -88,24 +178,26 @@ def find_bounds(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = None) -
     g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     v = _eval_batched(sdf, g, cfg.batch_points).reshape(n + 1, n + 1, n + 1)
     cell = (vol[1] - vol[0]).max() / n
+    step = (vol[1] - vol[0]) / n
     near = _cells_to_refine(v, cell, cfg.band)
+    _drop_certain(near, vol[0], step, prior)
     if not near.any():
         return vol.copy(), g.shape[0]
     idx = np.argwhere(near)
-    step = (vol[1] - vol[0]) / n
     lo = vol[0] + idx.min(0) * step - cfg.bbox_margin
     hi = vol[0] + (idx.max(0) + 1) * step + cfg.bbox_margin
     return np.stack([np.maximum(lo, vol[0]), np.minimum(hi, vol[1])]), g.shape[0]
 
 
 def evaluate_octree(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = None,
-                    progress: ProgressFn | None = None) -> tuple[np.ndarray, np.ndarray, float, OctreeStats]:
-    """Evaluate the SDF on the final grid, coarse to fine.
+                    progress: ProgressFn | None = None, prior: Prior | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, float, OctreeStats]:
+    """Evaluate the SDF on the final grid, coarse to fine; ``prior`` skips cells it proves empty.
 
     Returns (values (R+1, R+1, R+1) float32, origin (3,), voxel size, stats) where R is
     cfg.resolution rounded so that voxels are cubes covering the surface's bounding box.
     """
-    box, probe_queries = find_bounds(sdf, cfg, bounds)
+    box, probe_queries = find_bounds(sdf, cfg, bounds, prior)
     R = cfg.resolution
     voxel = float((box[1] - box[0]).max() / R)
     dims = np.minimum(np.ceil((box[1] - box[0]) / voxel).astype(int), R)  # cells per axis
@@ -126,10 +218,13 @@ def evaluate_octree(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = Non
     if progress:
         progress("octree", 1, levels + 1)
     known = np.ones(values.shape, dtype=bool)  # grid points whose value is exact
+    prior_queries = 0
     offs = np.stack(np.meshgrid([0, 1, 2], [0, 1, 2], [0, 1, 2], indexing="ij"), -1).reshape(-1, 3)
     for lvl in range(1, levels + 1):
         coarse_cell = voxel * 2 ** (levels - lvl + 1)
-        refine = _cells_to_refine(values, coarse_cell, cfg.band)  # (n, n, n) coarse cells
+        final = lvl == levels
+        refine = _cells_to_refine(values, coarse_cell, FINAL_BAND if final else cfg.band)  # (n, n, n) coarse cells
+        prior_queries += _drop_certain(refine, origin, np.full(3, coarse_cell), prior)
         n = np.array(values.shape) - 1
         # Upsample the coarse level trilinearly onto the next grid (2n + 1 points per axis).
         t = torch.from_numpy(values)[None, None]
@@ -150,24 +245,28 @@ def evaluate_octree(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = Non
                     sdf, _grid_points(origin, step, todo), cfg.batch_points)
                 queries += len(todo)
             known_fine |= need
+        if final and len(ci):
+            seeds = (2 * ci[:, None, :] + _CORNERS[None]).reshape(-1, 3)  # the refined cells' 8 children
+            queries += _follow_surface(sdf, fine, known_fine, seeds, origin, voxel, cfg.batch_points)
         values, known = fine, known_fine
         if progress:
             progress("octree", lvl + 1, levels + 1)
     dense = int(np.prod(dims_p + 1))
     stats = OctreeStats(queries=int(queries), dense_queries=dense, levels=levels + 1,
-                        bounds=np.stack([origin, origin + dims_p * voxel]))
+                        bounds=np.stack([origin, origin + dims_p * voxel]), prior_queries=prior_queries)
     return values.astype(np.float32), origin, voxel, stats
 
 
 def extract_mesh(sdf: SdfFn, cfg: MeshConfig = MeshConfig(), bounds: np.ndarray | None = None,
-                 progress: ProgressFn | None = None) -> Mesh:
+                 progress: ProgressFn | None = None, prior: Prior | None = None) -> Mesh:
     """SDF -> triangle mesh at level 0 via the octree and scikit-image's marching cubes.
 
-    Returns an empty mesh (0 vertices) when the SDF has no zero crossing in the volume.
+    ``prior``: a bound on the SDF (:class:`Prior`) that spares the queries of cells it proves
+    empty. Returns an empty mesh (0 vertices) when the SDF has no zero crossing in the volume.
     """
     from skimage.measure import marching_cubes
 
-    values, origin, voxel, stats = evaluate_octree(sdf, cfg, bounds, progress)
+    values, origin, voxel, stats = evaluate_octree(sdf, cfg, bounds, progress, prior)
     if not (values.min() < 0 < values.max()):
         return Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64), stats)
     verts, faces, _normals, _ = marching_cubes(values, level=0.0, spacing=(voxel,) * 3)

@@ -20,6 +20,25 @@ def positional_encoding(x: torch.Tensor, n_freqs: int) -> torch.Tensor:
     return torch.cat([x, torch.sin(xf), torch.cos(xf)], dim=-1)
 
 
+FROZEN_CHUNK = 8192
+"""Points per chunk of the no-grad field: (8192, 256) layers run at MKL's full speed here and the
+buffers (~15 MB for ``small``) stay small."""
+
+
+def _write_pe(out: torch.Tensor, col: int, x: torch.Tensor, n_freqs: int, tmp: torch.Tensor) -> int:
+    """:func:`positional_encoding` of x (n, 3) written into out[:, col:col + 3 + 6 n_freqs];
+    tmp (n, n_freqs, 3) scratch. Returns the next free column."""
+    out[:, col:col + 3].copy_(x)
+    col += 3
+    if n_freqs == 0:
+        return col
+    freqs = (2.0 ** torch.arange(n_freqs, device=x.device, dtype=x.dtype)) * math.pi
+    xf = torch.mul(x[:, None, :], freqs[:, None], out=tmp).view(len(x), 3 * n_freqs)  # (n, 3F)
+    torch.sin(xf, out=out[:, col:col + 3 * n_freqs])
+    torch.cos(xf, out=out[:, col + 3 * n_freqs:col + 6 * n_freqs])
+    return col + 6 * n_freqs
+
+
 def body_input_dim(cfg: ModelConfig) -> int:
     """Channels :func:`body_inputs` adds to f's input."""
     return 1 + 3 + 3 + 6 * cfg.body_pe_freqs
@@ -69,10 +88,12 @@ class ImplicitField(nn.Module):
                 center: torch.Tensor, body: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """feats (N, C), xn (N, 3) normalised, x_metric (N, 3) metres, body (N, 7) body features
         [d, n, r] (prior ``body`` only) -> (sdf (N,), albedo (N, 3))."""
+        if self.cfg.prior == "body" and body is None:
+            raise ValueError("a body-prior field needs body features (Encoding.body)")
+        if not torch.is_grad_enabled():
+            return self._forward_frozen(feats, xn, x_metric, center, body)
         parts = [feats, positional_encoding(xn, self.cfg.pe_freqs)]
         if self.cfg.prior == "body":
-            if body is None:
-                raise ValueError("a body-prior field needs body features (Encoding.body)")
             parts.append(body_inputs(body, self.cfg))
         h0 = torch.cat(parts, dim=-1)  # (N, in_dim)
         h = h0
@@ -95,3 +116,75 @@ class ImplicitField(nn.Module):
         sdf = self.residual_scale * res + prior
         albedo = torch.sigmoid(o[:, 1:])
         return sdf, albedo
+
+    def _forward_frozen(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
+                        center: torch.Tensor, body: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`forward` without autograd (meshing, colour, baking, tracing at inference), the
+        same arithmetic in chunks of FROZEN_CHUNK points through buffers kept between calls.
+
+        Why: a 64^3 query batch made every layer allocate and free a (N, width) activation of
+        hundreds of MB, which glibc maps and unmaps each time, so every batch faulted its pages
+        in again (a third of the meshing time was system time). Here nothing large is allocated
+        per batch: the layers write into two (chunk, width) buffers in place, the skip
+        connection's concatenation is a buffer whose tail holds f's input, and its 1/sqrt(2) is
+        the matmul's alpha. Same outputs as :meth:`forward` to fp32 rounding (tests check)."""
+        N, dt, dev = feats.shape[0], feats.dtype, feats.device
+        W = self.cfg.mlp_width
+        sdf = feats.new_empty(N)
+        albedo = feats.new_empty(N, 3)
+        ws = self._workspace(min(N, FROZEN_CHUNK), dt, dev)
+        skip_alpha = 1.0 / math.sqrt(2.0)
+        for s in range(0, N, FROZEN_CHUNK):
+            e = min(s + FROZEN_CHUNK, N)
+            n = e - s
+            cat = ws["cat"][:n]  # (n, W + in_dim) = [h, h0] of the skip layer
+            h0 = cat[:, W:]  # (n, in_dim)
+            self._write_inputs(h0, ws, feats[s:e], xn[s:e], None if body is None else body[s:e])
+            h, pong = h0, 0
+            for i, layer in enumerate(self.layers):
+                if i + 1 == self.skip_at:  # the layer before the skip writes straight into cat
+                    out = cat[:, :W]
+                else:  # alternate: never the buffer holding this layer's input
+                    out, pong = ws["ab"][pong, :n], 1 - pong
+                if i == self.skip_at:
+                    torch.addmm(layer.bias, cat, layer.weight.t(), alpha=skip_alpha, out=out)
+                else:
+                    torch.addmm(layer.bias, h, layer.weight.t(), out=out)
+                F.silu(out, inplace=True)
+                h = out
+            o = torch.addmm(self.out.bias, h, self.out.weight.t(), out=ws["o"][:n])  # (n, 4)
+            res = o[:, 0]
+            if self.cfg.prior == "body":
+                prior = body[s:e, 0]
+                r = self.cfg.body_residual
+                res = r * torch.tanh(res / r)
+            else:
+                q = (x_metric[s:e] - center) / self.axes
+                prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
+            torch.add(prior, res, alpha=self.residual_scale, out=sdf[s:e])
+            torch.sigmoid(o[:, 1:], out=albedo[s:e])
+        return sdf, albedo
+
+    def _workspace(self, n: int, dtype: torch.dtype, device: torch.device) -> dict[str, torch.Tensor]:
+        """Buffers for :meth:`_forward_frozen`, kept between calls (grown, never shrunk)."""
+        ws = getattr(self, "_ws", None)
+        if ws is not None and ws["cat"].shape[0] >= n and ws["cat"].dtype == dtype and ws["cat"].device == device:
+            return ws
+        W = self.cfg.mlp_width
+        mk = lambda *shape: torch.empty(*shape, dtype=dtype, device=device)  # noqa: E731
+        ws = {"cat": mk(n, W + self.in_dim), "ab": mk(2, n, W), "o": mk(n, 4),
+              "pe": mk(n, self.cfg.pe_freqs, 3), "bpe": mk(n, self.cfg.body_pe_freqs, 3)}
+        self._ws = ws
+        return ws
+
+    def _write_inputs(self, h0: torch.Tensor, ws: dict, feats: torch.Tensor, xn: torch.Tensor,
+                      body: torch.Tensor | None) -> None:
+        """f's input (n, in_dim) = [feats, gamma(xn), body_inputs] written into ``h0`` in place,
+        the column order of :meth:`forward`'s concatenation."""
+        n, C = feats.shape
+        h0[:, :C].copy_(feats)
+        k = _write_pe(h0, C, xn, self.cfg.pe_freqs, ws["pe"][:n])
+        if body is not None:
+            torch.mul(body[:, :1], 10.0, out=h0[:, k:k + 1])
+            h0[:, k + 1:k + 4].copy_(body[:, 1:4])
+            _write_pe(h0, k + 4, body[:, 4:7], self.cfg.body_pe_freqs, ws["bpe"][:n])

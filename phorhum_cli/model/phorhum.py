@@ -16,6 +16,10 @@ from .shading import IlluminationHead, ShadingNet
 from .unet import UNet
 
 
+QUERY_CHUNK = 32768
+"""Points per chunk of a no-grad :meth:`Phorhum.query` (features, body distances, field)."""
+
+
 @dataclass
 class Encoding:
     """What the image encoder gives back: everything the point queries need."""
@@ -60,6 +64,17 @@ class Phorhum(nn.Module):
     # ------------------------------------------------------------------------------ fields
     def query(self, enc: Encoding, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """points (B, N, 3) -> (sdf (B, N), albedo (B, N, 3))."""
+        B, N, _ = points.shape
+        if N > QUERY_CHUNK and not torch.is_grad_enabled():
+            # Inference: chunks, so the features and body queries of a 64^3 batch never
+            # allocate (and fault in) hundreds of MB at once; the field reuses its buffers.
+            sdf, albedo = points.new_empty(B, N), points.new_empty(B, N, 3)
+            for s in range(0, N, QUERY_CHUNK):
+                sdf[:, s:s + QUERY_CHUNK], albedo[:, s:s + QUERY_CHUNK] = self._query(enc, points[:, s:s + QUERY_CHUNK])
+            return sdf, albedo
+        return self._query(enc, points)
+
+    def _query(self, enc: Encoding, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         B, N, _ = points.shape
         z = self.sample_features(enc, points).reshape(B * N, -1)  # (BN, C)
         x = points.reshape(B * N, 3)

@@ -53,7 +53,7 @@ def test_octree_equals_dense(sdf, res):
     d2 = cKDTree(mesh.vertices).query(v)[0].max()
     assert max(d1, d2) <= vox
     # a small fraction of the dense grid's points
-    limit = {128: 0.25, 256: 0.12}[res]
+    limit = {128: 0.25, 256: 0.08}[res]  # 256: 0.122 before surface following
     assert mesh.stats.fraction < limit, mesh.stats.fraction
 
 
@@ -79,3 +79,53 @@ def test_resolution_must_be_power_of_two():
 
     with pytest.raises(ConfigError):
         MeshConfig(resolution=200)
+
+
+def _residual_field(p):
+    """A 'body' (a sphere of 0.35 m) with a bounded residual r tanh(f / r), r = 0.2, like the
+    body prior: bumps on the surface, and far from it a region where f pulls the field down
+    to a few cm (learned fields do this), which a Lipschitz band would refine for nothing."""
+    r = 0.2
+    q = p - C
+    d_body = np.linalg.norm(q, axis=1) - 0.35
+    away = 1.0 / (1.0 + np.exp(-(d_body - 0.22) / 0.01)) * (q[:, 2] > 0)  # behind, beyond 22 cm
+    f = 0.04 * np.sin(9 * q[:, 0]) * np.cos(7 * q[:, 1]) - 2.0 * away  # there sdf = d_body - 0.2 > 0
+    return (d_body + r * np.tanh(f / r)).astype(np.float32), d_body.astype(np.float32)
+
+
+def test_body_band_prior_spares_queries_and_keeps_the_dense_mesh():
+    from phorhum_cli.geometry.octree import Prior
+
+    def body(p):
+        return np.clip(_residual_field(p)[1], -0.3, 0.3)
+
+    cfg = MeshConfig(resolution=128, coarse_resolution=16)
+    plain = extract_mesh(lambda p: _residual_field(p)[0], cfg)
+    banded = extract_mesh(lambda p: _residual_field(p)[0], cfg, prior=Prior(body, 0.2))
+    for mesh in (plain, banded):
+        vals, vox = dense_grid(lambda p: _residual_field(p)[0], mesh.stats.bounds, 128)
+        v, f, _, _ = marching_cubes(vals, 0.0, spacing=(vox,) * 3)
+        assert len(mesh.vertices) == len(v) and len(mesh.faces) == len(f)
+        assert np.abs(mesh.vertices - (v + mesh.stats.bounds[0])).max() < 1e-5
+    assert banded.stats.prior_queries > 0
+    # 103,389 vs 121,370 queries: the shell behind the body, 2-13 cm from zero, is never refined
+    assert banded.stats.queries < 0.9 * plain.stats.queries, (banded.stats.queries, plain.stats.queries)
+
+
+def test_surface_following_completes_what_a_narrow_band_misses():
+    """With no band at all the coarse levels still find the person, and following the surface
+    at the finest level makes every cell of it exact: the dense mesh, at half the queries."""
+    from phorhum_cli.geometry import octree
+
+    cfg = MeshConfig(resolution=128, coarse_resolution=16)
+    old = octree.FINAL_BAND
+    try:
+        octree.FINAL_BAND = cfg.band  # the Lipschitz band everywhere: no surface to follow
+        wide = extract_mesh(person, cfg)
+        octree.FINAL_BAND = 0.0
+        narrow = extract_mesh(person, cfg)
+    finally:
+        octree.FINAL_BAND = old
+    assert np.array_equal(wide.faces, narrow.faces)
+    assert np.abs(wide.vertices - narrow.vertices).max() == 0.0
+    assert narrow.stats.queries < 0.75 * wide.stats.queries

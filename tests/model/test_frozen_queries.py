@@ -1,0 +1,90 @@
+"""Inference queries (no autograd) run through reused buffers and give the training path's numbers."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from phorhum_cli import camera
+from phorhum_cli.body.field import BodySDF
+from phorhum_cli.config import ModelConfig
+from phorhum_cli.model import fields, phorhum
+from phorhum_cli.model.phorhum import build_model
+
+CENTRE = np.array(camera.BOX_CENTER)
+
+
+@pytest.fixture(scope="module")
+def sphere_body() -> BodySDF:
+    s = trimesh.creation.icosphere(subdivisions=3, radius=0.4)
+    return BodySDF(s.vertices + CENTRE, s.faces, canonical=s.vertices, max_dist=0.3)
+
+
+def _points(n: int, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return ((torch.rand(1, n, 3, generator=g) - 0.5) * torch.tensor(camera.BOX_HALF)
+            + torch.tensor(camera.BOX_CENTER))  # (1, n, 3)
+
+
+@pytest.mark.parametrize("prior", ["ellipsoid", "body"])
+def test_no_grad_query_equals_the_autograd_path_across_chunks(prior, sphere_body, monkeypatch):
+    # small chunks, so that 1,000 points cross several field and query chunk boundaries
+    monkeypatch.setattr(fields, "FROZEN_CHUNK", 96)
+    monkeypatch.setattr(phorhum, "QUERY_CHUNK", 300)
+    torch.manual_seed(0)
+    cfg = ModelConfig(name="t", image_size=32, enc_channels=(8, 16, 16), dec_channels=(16,), feature_dim=8,
+                      mlp_width=32, mlp_depth=4, pe_freqs=3, shading_width=16, shading_depth=2, prior=prior,
+                      feature_interp="bspline")
+    m = build_model(cfg).eval()
+    torch.nn.init.normal_(m.field.out.weight, 0.0, 0.3)  # a residual that matters
+    enc = m.encode(torch.rand(1, 3, 32, 32))
+    enc.features = enc.features.detach()
+    enc.body = [sphere_body] if prior == "body" else None
+    p = _points(1000)
+    with torch.enable_grad():
+        sdf_ref, alb_ref = (t.detach() for t in m.query(enc, p))
+    with torch.no_grad():
+        sdf, alb = m.query(enc, p)
+        sdf2, _ = m.query(enc, p[:, :50])  # a smaller call after a larger one reuses the buffers
+    assert sdf.shape == (1, 1000) and alb.shape == (1, 1000, 3)
+    assert float((sdf - sdf_ref).abs().max()) < 1e-6
+    assert float((alb - alb_ref).abs().max()) < 1e-6
+    assert float((sdf2 - sdf_ref[:, :50]).abs().max()) < 1e-6
+    assert float(sdf_ref.std()) > 1e-3  # the comparison is not between constants
+
+
+def test_no_grad_query_in_float64():
+    cfg = ModelConfig.tiny()
+    torch.manual_seed(1)
+    m = build_model(cfg).double().eval()
+    enc = m.encode(torch.rand(1, 3, cfg.image_size, cfg.image_size, dtype=torch.float64))
+    p = _points(20).double()
+    with torch.enable_grad():
+        ref = m.query_sdf(enc, p).detach()
+    with torch.no_grad():
+        out = m.query_sdf(enc, p)
+    assert out.dtype == torch.float64
+    assert float((out - ref).abs().max()) < 1e-12
+
+
+def test_body_closest_points_split_over_threads_are_the_same(sphere_body, monkeypatch):
+    from phorhum_cli.body import field
+
+    p = _points(3000, seed=2)[0].numpy()
+    monkeypatch.setattr(field, "PARALLEL_MIN_POINTS", 10 ** 9)
+    one = sphere_body.closest(p)
+    monkeypatch.setattr(field, "PARALLEL_MIN_POINTS", 500)
+    torch_threads = torch.get_num_threads()
+    torch.set_num_threads(3)
+    try:
+        three = sphere_body.closest(p)
+    finally:
+        torch.set_num_threads(torch_threads)
+    for a, b in zip(one, three):
+        assert np.array_equal(a, b)
+    d = sphere_body.distance(p)
+    ref = np.linalg.norm(p - CENTRE, axis=1) - 0.4
+    near = np.abs(ref) < 0.25
+    assert np.abs(d[near] - ref[near]).max() < 5e-3  # icosphere facets
+    assert np.all(d[~near & (ref > 0)] >= 0.24)
