@@ -1,36 +1,62 @@
-"""Reconstruction cost on this CPU, random weights: prints a Markdown table (see README).
+"""Reconstruction cost on this CPU: whole `phorhum reconstruct` runs and their stages, now and
+at a previous version, measured in one run; prints Markdown tables (see README).
 
-For each preset: parameter count, feature extraction (U-Net) time, one 64^3 SDF batch,
-the octree at 256^3 / 512^3 (time and queries, also as % of the dense grid) on the surface of
-an analytic capsule person (so the query pattern is a person's, whatever the random weights),
-colour query at the vertices, and SDF-query GFLOP/s beside this CPU's fp32 matmul peak
-measured in the same run, with the share of query time spent in feature sampling.
+    python benchmarks/reconstruct.py                       # example photo, 3 runs, vs issue 17's base
+    python benchmarks/reconstruct.py --runs 1 --baseline none
+    python benchmarks/reconstruct.py --presets small,paper # + random-weight network table
 
-    python benchmarks/reconstruct.py [--presets small,paper] [--full]
+1. fp32 matmul peak of this process (2048^2 matmuls, torch's thread count).
+2. Whole processes, for this tree and for ``--baseline`` (a git revision, checked out into a
+   temporary worktree and run from there with the same virtual environment): ``--runs`` runs of
+   ``phorhum reconstruct IMAGE`` untextured and with ``--texture``; median wall, user and system
+   seconds (from ``wait4``), minor page faults.
+3. One in-process run per version with ``--texture`` whose stages (detect, fit, encode, octree,
+   colour, previews, bake, the rest = start-up, loading and writing) are timed with
+   ``getrusage`` (all threads): wall, user, system. The octree row also gives the SDF queries
+   and their throughput in GFLOP/s of f's MLP, beside the matmul peak of step 1.
 
-Without --full, octree times for `paper` are extrapolated from the measured per-query cost
-(marked ~); the query counts are always measured.
+Timings on a loaded machine mean little; the query counts, the system-time share and the
+ratios against the peak and the baseline of the same run are what to compare then.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
+ROOT = Path(__file__).resolve().parent.parent
+BASELINE = "51b4faf~1"
+"""The tree before issue 17 (speed): reused query buffers, surface following, body band, quadric bake."""
+STAGES = [("phorhum_cli.pipeline", "find_person_crop", "detect"),
+          ("phorhum_cli.body.model", "get_body", "fit"),
+          ("phorhum_cli.body.photo", "fit_crop", "fit"),
+          ("phorhum_cli.body.field", "body_sdf", "fit"),
+          ("phorhum_cli.geometry.octree", "extract_mesh", "octree"),
+          ("phorhum_cli.pipeline", "drop_floaters", "octree"),
+          ("phorhum_cli.pipeline", "_batched_query", "colour"),
+          ("phorhum_cli.pipeline", "render_previews", "previews"),
+          ("phorhum_cli.texture", "bake_result_dir", "bake")]
+"""(module, function, stage): what each stage of the in-process run is made of (the outermost
+wrapped call counts, so the encode inside bake counts as bake)."""
+ROWS = ["detect", "fit", "encode", "octree", "colour", "previews", "bake", "rest", "total"]
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "geometry"))
 
-from phorhum_cli.config import MeshConfig, ModelConfig  # noqa: E402
-from phorhum_cli.geometry.octree import extract_mesh  # noqa: E402
-from phorhum_cli.model.phorhum import build_model, count_parameters  # noqa: E402
-from test_octree import person  # noqa: E402  (the analytic capsule person)
+def _usage() -> tuple[float, float, float]:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return time.perf_counter(), r.ru_utime, r.ru_stime
 
 
 def matmul_peak(n: int = 2048, reps: int = 5) -> float:
+    """fp32 GFLOP/s of an n x n matmul in this process."""
+    import torch
+
     a, b = torch.randn(n, n), torch.randn(n, n)
     a @ b
     t = time.perf_counter()
@@ -39,8 +65,9 @@ def matmul_peak(n: int = 2048, reps: int = 5) -> float:
     return 2 * n ** 3 * reps / (time.perf_counter() - t) / 1e9
 
 
-def mlp_flops_per_point(cfg: ModelConfig) -> float:
-    d_in = cfg.feature_dim + 3 + 6 * cfg.pe_freqs
+def mlp_flops_per_point(cfg, in_dim: int | None = None) -> float:
+    """FLOPs of f's MLP for one point (``in_dim``: its input width, default without body inputs)."""
+    d_in = in_dim if in_dim is not None else cfg.feature_dim + 3 + 6 * cfg.pe_freqs
     macs, d = 0, d_in
     for i in range(cfg.mlp_depth):
         if i == cfg.mlp_depth // 2:
@@ -51,83 +78,197 @@ def mlp_flops_per_point(cfg: ModelConfig) -> float:
     return 2.0 * macs
 
 
-def bench(preset: str, full: bool) -> dict:
-    cfg = ModelConfig.preset(preset)
-    torch.manual_seed(0)
-    model = build_model(cfg).eval()
-    row = {"preset": preset, "params_M": count_parameters(model) / 1e6, "input": cfg.image_size}
-    x = torch.rand(1, 3, cfg.image_size, cfg.image_size)
-    with torch.no_grad():
-        model.encode(x)
-        t = time.perf_counter()
-        enc = model.encode(x)
-        row["encode_s"] = time.perf_counter() - t
-        # one 64^3 batch, split into feature sampling and MLP
-        n = 64 ** 3
-        pts = (torch.rand(1, n, 3) - 0.5) * 2 + torch.tensor([0, 0, 2.8])
-        t = time.perf_counter()
-        model.sample_features(enc, pts)
-        t_feat = time.perf_counter() - t
-        t = time.perf_counter()
-        model.query_sdf(enc, pts)
-        t_batch = time.perf_counter() - t
-    row["batch64_s"] = t_batch
-    row["feat_share"] = t_feat / t_batch
-    row["gflops"] = mlp_flops_per_point(cfg) * n / t_batch / 1e9
-    per_query = t_batch / n
+# ------------------------------------------------------------------------- in-process stages
+def stages(image: str, texture: bool, cli_args: list[str]) -> dict:
+    """One reconstruct in this process, stage by stage: name -> [wall, user, sys] seconds."""
+    import importlib
+    import inspect
 
-    def sdf_person(p: np.ndarray) -> np.ndarray:
-        return person(p)
+    import torch  # noqa: F401  (imported before timing starts, like the CLI's start-up)
 
-    for res in (256, 512):
-        mcfg = MeshConfig(resolution=res)
-        mesh = extract_mesh(sdf_person, mcfg)
-        q = mesh.stats.queries
-        row[f"q{res}"] = q
-        row[f"frac{res}"] = mesh.stats.fraction
-        row[f"verts{res}"] = len(mesh.vertices)
-        if full or preset != "paper":
-            # time the real network on the same query pattern: evaluate q random points in batches
-            with torch.no_grad():
-                t = time.perf_counter()
-                done = 0
-                while done < q:
-                    k = min(mcfg.batch_points, q - done)
-                    model.query_sdf(enc, pts[:, :k])
-                    done += k
-                row[f"oct{res}_s"] = time.perf_counter() - t
-                row[f"oct{res}_est"] = False
-        else:
-            row[f"oct{res}_s"] = q * per_query
-            row[f"oct{res}_est"] = True
-        # colour query at the vertices (albedo + normals by autograd)
-        v = torch.from_numpy(mesh.vertices).float()[None]
-        t = time.perf_counter()
-        for i in range(0, v.shape[1], 65536):
-            model.query_with_normals(enc, v[:, i:i + 65536])
-        row[f"colour{res}_s"] = time.perf_counter() - t
-    return row
+    import phorhum_cli
+    from phorhum_cli import pipeline
+
+    acc = {k: [0.0, 0.0, 0.0] for k in ROWS}
+    depth = [0]
+
+    def wrap(fn, stage):
+        def inner(*a, **kw):
+            depth[0] += 1
+            t0 = _usage()
+            try:
+                return fn(*a, **kw)
+            finally:
+                depth[0] -= 1
+                if depth[0] == 0:
+                    for i, (x, y) in enumerate(zip(_usage(), t0)):
+                        acc[stage][i] += x - y
+        return inner
+
+    for mod, name, stage in STAGES:
+        m = importlib.import_module(mod)
+        setattr(m, name, wrap(getattr(m, name), stage))
+    from phorhum_cli.io.checkpoints import load_model, resolve_device
+
+    model = load_model(None, resolve_device("auto"))
+    model.encode = wrap(model.encode, "encode")
+    kw = {}
+    if "--albedo" in cli_args and "albedo" in inspect.signature(pipeline.reconstruct).parameters:
+        kw["albedo"] = cli_args[cli_args.index("--albedo") + 1]
+    out = tempfile.mkdtemp(prefix="phorhum-bench-")
+    t0 = _usage()
+    rec = pipeline.reconstruct(image, out, texture=texture, overwrite=True, model=model, **kw)
+    total = [x - y for x, y in zip(_usage(), t0)]
+    acc["total"] = total
+    acc["rest"] = [t - sum(acc[k][i] for k in ROWS[:-2]) for i, t in enumerate(total)]
+    stats = rec.get("stats", {})
+    cfg = model.cfg
+    return {"stages": acc, "queries": stats.get("queries"), "faces": stats.get("faces"),
+            "flops_per_query": mlp_flops_per_point(cfg, model.field.in_dim), "module": phorhum_cli.__file__,
+            "threads": torch.get_num_threads(), "peak": matmul_peak()}
 
 
+# ---------------------------------------------------------------------------- whole process
+def whole_process(root: Path, image: str, args: list[str]) -> dict:
+    """One `phorhum reconstruct` process run from ``root``: wall, user, sys seconds, page faults."""
+    out = tempfile.mkdtemp(prefix="phorhum-bench-")
+    code = "import sys; from phorhum_cli.cli.app import main; sys.argv[0] = 'phorhum'; main()"
+    cmd = [sys.executable, "-c", code, "reconstruct", image, "--out", out, "--overwrite", *args]
+    t = time.perf_counter()
+    p = subprocess.Popen(cmd, cwd=root, env=_env(root), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, ru = os.wait4(p.pid, 0)
+    wall = time.perf_counter() - t
+    err = p.stderr.read().decode()
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed in {root}:\n{err}")
+    return {"wall": wall, "user": ru.ru_utime, "sys": ru.ru_stime, "faults": ru.ru_minflt}
+
+
+def _env(root: Path) -> dict:
+    env = dict(os.environ)
+    env.setdefault("PYOPENGL_PLATFORM", "egl")
+    env["PYTHONPATH"] = str(root)  # that tree's phorhum_cli first, whatever the venv installed
+    return env
+
+
+def worktree(rev: str) -> Path:
+    """A detached checkout of ``rev`` in a temporary folder (git worktree)."""
+    path = Path(tempfile.mkdtemp(prefix="phorhum-base-")) / "tree"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(path), rev], check=True)
+    return path
+
+
+def median_runs(root: Path, image: str, args: list[str], runs: int) -> dict:
+    rs = [whole_process(root, image, args) for _ in range(runs)]
+    return {k: statistics.median(r[k] for r in rs) for k in rs[0]}
+
+
+# ------------------------------------------------------------------------ random-weight nets
+def presets_table(presets: list[str], peak: float) -> None:
+    """Per preset, random weights: parameters, encode, one 64^3 no-grad batch and its GFLOP/s,
+    and the octree's queries on an analytic capsule person (a person's query pattern)."""
+    import torch
+
+    sys.path.insert(0, str(ROOT / "tests" / "geometry"))
+    from test_octree import person  # the analytic capsule person
+
+    from phorhum_cli.config import MeshConfig, ModelConfig
+    from phorhum_cli.geometry.octree import extract_mesh
+    from phorhum_cli.model.phorhum import build_model, count_parameters
+
+    print("| preset | params | encode s | 64³ batch s | SDF GFLOP/s (% of peak) | 256³ octree queries (% of 257³) | 512³ octree queries (% of 513³) |")
+    print("|---|---|---|---|---|---|---|")
+    for name in presets:
+        cfg = ModelConfig.preset(name)
+        torch.manual_seed(0)
+        model = build_model(cfg).eval()
+        x = torch.rand(1, 3, cfg.image_size, cfg.image_size)
+        with torch.no_grad():
+            model.encode(x)
+            t = time.perf_counter()
+            enc = model.encode(x)
+            t_enc = time.perf_counter() - t
+            n = 64 ** 3
+            pts = (torch.rand(1, n, 3) - 0.5) * 2 + torch.tensor([0, 0, 2.8])
+            t = time.perf_counter()
+            model.query_sdf(enc, pts)
+            t_batch = time.perf_counter() - t
+        gf = mlp_flops_per_point(cfg) * n / t_batch / 1e9
+        q = {res: extract_mesh(lambda p: person(p), MeshConfig(resolution=res)).stats.queries for res in (256, 512)}
+        print(f"| {name} | {count_parameters(model) / 1e6:.1f} M | {t_enc:.2f} | {t_batch:.2f} | {gf:.1f} ({100 * gf / peak:.0f} %) "
+              f"| {q[256]:,} ({100 * q[256] / 257 ** 3:.2f} %) | {q[512]:,} ({100 * q[512] / 513 ** 3:.2f} %) |")
+
+
+# ---------------------------------------------------------------------------------- report
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--presets", default="small,paper")
-    ap.add_argument("--full", action="store_true", help="time paper's octree for real (slow on CPU)")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--image", default="examples/pifu_ryota.png")
+    ap.add_argument("--runs", type=int, default=3, help="whole-process runs per version and mode (median)")
+    ap.add_argument("--baseline", default=BASELINE, help="git revision to compare with, or 'none'")
+    ap.add_argument("--presets", default="", help="also the random-weight table for these presets (e.g. small,paper)")
+    ap.add_argument("--cli-args", default="", help="extra arguments for every `phorhum reconstruct` (e.g. '--albedo network')")
+    ap.add_argument("--stages-json", default=None, help=argparse.SUPPRESS)  # internal: one in-process stage run
     args = ap.parse_args()
+    image = str(Path(args.image).resolve())
+    cli_args = args.cli_args.split()
+    if args.stages_json:
+        Path(args.stages_json).write_text(json.dumps(stages(image, True, cli_args)))
+        return
+
     peak = matmul_peak()
-    print(f"threads: {torch.get_num_threads()}, fp32 matmul peak: {peak:.1f} GFLOP/s\n")
-    rows = [bench(p, args.full) for p in args.presets.split(",")]
-    hdr = ("| preset | params | input | encode s | 64³ batch s | feature-sampling share | SDF GFLOP/s (% peak) "
-           "| 256³: queries (% dense) | 256³ octree s | 256³ colour s | 512³: queries (% dense) | 512³ octree s | 512³ colour s |")
-    print(hdr)
-    print("|" + "---|" * hdr.count("|")[:-1] if False else "|" + "|".join(["---"] * (hdr.count("|") - 1)) + "|")
-    for r in rows:
-        def o(res):
-            return ("~" if r[f"oct{res}_est"] else "") + f"{r[f'oct{res}_s']:.1f}"
-        print(f"| {r['preset']} | {r['params_M']:.1f} M | {r['input']}² | {r['encode_s']:.2f} | {r['batch64_s']:.2f} "
-              f"| {100 * r['feat_share']:.0f} % | {r['gflops']:.1f} ({100 * r['gflops'] / peak:.0f} %) "
-              f"| {r['q256']:,} ({100 * r['frac256']:.1f} %) | {o(256)} | {r['colour256_s']:.1f} "
-              f"| {r['q512']:,} ({100 * r['frac512']:.1f} %) | {o(512)} | {r['colour512_s']:.1f} |")
+    print(f"machine load (1 / 5 / 15 min): {' / '.join(f'{x:.1f}' for x in os.getloadavg())}; "
+          f"{os.cpu_count()} CPUs; fp32 matmul peak of this process {peak:.1f} GFLOP/s\n")
+    versions = [("now", ROOT)]
+    if args.baseline != "none":
+        versions.insert(0, (f"before ({args.baseline})", worktree(args.baseline)))
+    whole, st = {}, {}
+    try:
+        for name, root in versions:
+            for tex in (False, True):
+                whole[name, tex] = median_runs(root, image, cli_args + (["--texture"] if tex else []), args.runs)
+            out = Path(tempfile.mkdtemp(prefix="phorhum-bench-")) / "stages.json"
+            subprocess.run([sys.executable, str(ROOT / "benchmarks" / "reconstruct.py"), "--image", image,
+                            "--cli-args", args.cli_args, "--stages-json", str(out)], cwd=root, env=_env(root),
+                           check=True, stdout=subprocess.DEVNULL)
+            st[name] = json.loads(out.read_text())
+    finally:
+        for name, root in versions:
+            if root != ROOT:
+                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(root)], check=False)
+
+    print(f"`phorhum reconstruct {args.image} {args.cli_args}` at 256³, whole process, median of {args.runs}:\n")
+    print("| version | untextured: wall s | user s | system s (share of wall) | page faults | `--texture`: wall s | user s | system s (share) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, _ in versions:
+        a, b = whole[name, False], whole[name, True]
+        print(f"| {name} | {a['wall']:.1f} | {a['user']:.1f} | {a['sys']:.1f} ({100 * a['sys'] / a['wall']:.0f} %) | "
+              f"{a['faults'] / 1e6:.2f} M | {b['wall']:.1f} | {b['user']:.1f} | {b['sys']:.1f} ({100 * b['sys'] / b['wall']:.0f} %) |")
+    if len(versions) == 2:
+        n0, n1 = versions[0][0], versions[1][0]
+        print(f"| speed-up | {whole[n0, False]['wall'] / whole[n1, False]['wall']:.2f}x | | | | "
+              f"{whole[n0, True]['wall'] / whole[n1, True]['wall']:.2f}x | | |")
+
+    print("\nStages of one in-process run with `--texture` (wall / user / system seconds):\n")
+    print("| stage | " + " | ".join(name for name, _ in versions) + (" | wall ratio |" if len(versions) == 2 else " |"))
+    print("|---|" + "---|" * len(versions) + ("---|" if len(versions) == 2 else ""))
+    for row in ROWS:
+        cells = [" / ".join(f"{x:.2f}" for x in st[name]["stages"][row]) for name, _ in versions]
+        ratio = ""
+        if len(versions) == 2:
+            w0, w1 = st[versions[0][0]]["stages"][row][0], st[versions[1][0]]["stages"][row][0]
+            ratio = f" | {w0 / w1:.2f}x" if w1 > 1e-3 else " | "
+        print(f"| {row} | " + " | ".join(cells) + ratio + " |")
+    print()
+    for name, _ in versions:
+        s = st[name]
+        q, oct_wall = s["queries"], s["stages"]["octree"][0]
+        gf = s["flops_per_query"] * q / oct_wall / 1e9
+        print(f"- {name}: {q:,} SDF queries ({100 * q / 257 ** 3:.2f} % of 257³), {s['faces']:,} faces; octree stage "
+              f"{gf:.1f} GFLOP/s of f's MLP = {100 * gf / s['peak']:.0f} % of that process's matmul peak "
+              f"({s['peak']:.1f} GFLOP/s, {s['threads']} threads; code from {Path(s['module']).parent.parent})")
+    if args.presets:
+        print()
+        presets_table(args.presets.split(","), peak)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""UV atlases: decimation before unwrapping, xatlas charts, a texel rasteriser, seam dilation.
+"""UV atlases: decimation before unwrapping (quadric), xatlas charts, a texel rasteriser, seam dilation.
 
 UV convention (OpenGL / glTF via trimesh): u to the right, v up; texel (row i, column j) of an
 S x S texture has its centre at u = (j + 0.5) / S, v = 1 - (i + 0.5) / S.
@@ -13,15 +13,46 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
+def quadric_decimate(vertices: np.ndarray, faces: np.ndarray, target_faces: int,
+                     values: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Return a mesh with ``target_faces`` faces by quadric edge collapse (Garland & Heckbert;
+    ``fast-simplification`` through trimesh), falling back to :func:`cluster_decimate` when it is
+    not installed.
+
+    vertices (V, 3), faces (F, 3), values (V, C) optional per-vertex data, taken from the
+    nearest input vertex -> (vertices (V', 3) float64, faces (F', 3) int64, values (V', C) or None).
+    On a 92k-face reconstruction at 10k faces the surface stays within 0.4 mm of the input on
+    average (99 %: 2.1 mm), half the error of vertex clustering at the same count (README).
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    if len(f) <= target_faces:
+        return v, f, values
+    try:
+        import fast_simplification  # noqa: F401  (trimesh's quadric decimation needs it)
+    except ImportError:
+        log.warning("fast-simplification is not installed; decimating by vertex clustering")
+        return cluster_decimate(v, f, target_faces, values)
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    m = trimesh.Trimesh(v, f, process=False).simplify_quadric_decimation(face_count=int(target_faces))
+    nv, nf = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
+    nval = None
+    if values is not None:
+        nval = np.asarray(values, np.float64)[cKDTree(v).query(nv)[1]]
+    return nv, nf, nval
+
+
 def cluster_decimate(vertices: np.ndarray, faces: np.ndarray, target_faces: int,
                      values: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Return a mesh with about ``target_faces`` faces by vertex clustering on a uniform grid.
 
     vertices (V, 3), faces (F, 3), values (V, C) optional per-vertex data (averaged per cluster)
     -> (vertices (V', 3) float64, faces (F', 3) int64, values (V', C) or None).
-    No quadric decimator is installed here (trimesh's needs ``fast_simplification``); clustering
-    is vectorised, and for marching-cubes meshes, whose triangles are nearly uniform, a cell of
-    about twice the edge length keeps the shape within half a cell.
+    The fallback of :func:`quadric_decimate`: vectorised, and for marching-cubes meshes, whose
+    triangles are nearly uniform, a cell of about twice the edge length keeps the shape within
+    half a cell.
     """
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
@@ -125,6 +156,72 @@ def rasterize_uv(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = 2000
         t = y[inside] * S + x[inside]
         face_id[t] = fidx[inside] + s
         bary[t] = np.stack([l0[inside], l1[inside], l2[inside]], 1)
+    return face_id.reshape(S, S), bary.reshape(S, S, 3)
+
+
+def rasterize_uv_conservative(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = 20000
+                              ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rasterize_uv`, but every texel whose square a face touches gets a sample: the
+    point of the nearest face closest to the texel's centre (inside a face: the centre itself).
+
+    Why: when the atlas is queried on a coarser grid than it is stored at (``bake_albedo``'s
+    query grid), a chart narrower than a query texel covers no texel centre, so dilation filled
+    it from the next chart over (a dark dot of hair on a jaw, where a sliver of face chart lay
+    beside the gutter). Here each chart colours the texels it touches, from its own surface.
+    Returns (face (S, S) int64, -1 = none; bary (S, S, 3) float32, of the sample point).
+    """
+    S = int(size)
+    best = np.full(S * S, np.inf)
+    face_id = np.full(S * S, -1, np.int64)
+    bary = np.zeros((S * S, 3), np.float32)
+    p = np.stack([uv[:, 0] * S - 0.5, (1.0 - uv[:, 1]) * S - 0.5], 1)
+    reach = 0.5 * np.sqrt(2.0)  # a texel square touches a face within its half-diagonal
+    for s in range(0, len(faces), chunk):
+        fc = faces[s:s + chunk]
+        tri = p[fc]  # (n, 3, 2)
+        lo = np.clip(np.ceil(tri.min(1) - reach), 0, S - 1).astype(np.int64)
+        hi = np.clip(np.floor(tri.max(1) + reach), 0, S - 1).astype(np.int64)
+        w = np.maximum(hi[:, 0] - lo[:, 0] + 1, 0)
+        h = np.maximum(hi[:, 1] - lo[:, 1] + 1, 0)
+        cnt = w * h
+        fidx = np.repeat(np.arange(len(fc)), cnt)
+        k = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        q = np.stack([lo[fidx, 0] + k % w[fidx], lo[fidx, 1] + k // w[fidx]], 1).astype(np.float64)  # (K, 2)
+        t3 = tri[fidx]  # (K, 3, 2)
+        # closest point of the triangle: the centre if inside, else the nearest point of an edge
+        a, b, c = t3[:, 0], t3[:, 1], t3[:, 2]
+        d = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])
+        d = np.where(np.abs(d) > 1e-12, d, 1e-12)
+        l0 = ((b[:, 1] - c[:, 1]) * (q[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (q[:, 1] - c[:, 1])) / d
+        l1 = ((c[:, 1] - a[:, 1]) * (q[:, 0] - c[:, 0]) + (a[:, 0] - c[:, 0]) * (q[:, 1] - c[:, 1])) / d
+        lam = np.stack([l0, l1, 1.0 - l0 - l1], 1)  # (K, 3)
+        dist = np.zeros(len(q))
+        inside = (lam >= -1e-7).all(1)
+        out = ~inside
+        if out.any():
+            qo, to = q[out], t3[out]
+            dists, lams = [], []
+            for i, j in ((0, 1), (1, 2), (2, 0)):
+                e = to[:, j] - to[:, i]
+                t = np.clip(((qo - to[:, i]) * e).sum(1) / np.maximum((e * e).sum(1), 1e-18), 0.0, 1.0)
+                dists.append(np.linalg.norm(to[:, i] + t[:, None] * e - qo, axis=1))
+                lm = np.zeros((len(qo), 3))
+                lm[:, i], lm[:, j] = 1.0 - t, t
+                lams.append(lm)
+            dists = np.stack(dists, 1)
+            pick = dists.argmin(1)
+            dist[out] = dists[np.arange(len(qo)), pick]
+            lam[out] = np.stack(lams, 1)[np.arange(len(qo)), pick]
+        ok = dist <= reach
+        tex = (q[ok, 1] * S + q[ok, 0]).astype(np.int64)
+        dk, fk, lk = dist[ok], fidx[ok] + s, lam[ok]
+        order = np.argsort(-dk, kind="stable")  # nearest last: it wins the assignment
+        tex, dk, fk, lk = tex[order], dk[order], fk[order], lk[order]
+        better = dk < best[tex]
+        tex, dk, fk, lk = tex[better], dk[better], fk[better], lk[better]
+        best[tex] = dk  # duplicates: the last (nearest) write wins for all three arrays
+        face_id[tex] = fk
+        bary[tex] = lk
     return face_id.reshape(S, S), bary.reshape(S, S, 3)
 
 

@@ -20,18 +20,22 @@ import numpy as np
 
 from ..errors import ConfigError, MeshError
 from ..io.atomic import mkdtemp
-from .atlas import cluster_decimate, dilate, rasterize_uv, unwrap
+from .atlas import dilate, quadric_decimate, rasterize_uv, rasterize_uv_conservative, unwrap
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[str, int, int], None]
 AlbedoFn = Callable[[np.ndarray], np.ndarray]
 """(N, 3) camera-frame points -> (N, 3) albedo in [0, 1]."""
 
-MAX_FACES = 40_000
-"""Meshes above this are decimated before unwrapping (xatlas costs ~0.2 ms per face here)."""
-QUERY_SIZE = 1024
+MAX_FACES = 10_000
+"""Meshes above this are decimated (quadric) before unwrapping: xatlas grows faster than the
+face count here (5k faces 1.0 s, 10k 1.8 s, 20k 7.6 s, 40k 15.9 s on a busy 2-core machine),
+and 10k quadric faces keep the 92k-face reconstruction within 0.4 mm on average."""
+QUERY_SIZE = 512
 """Texels are queried on at most this grid and upsampled: the albedo field carries no detail
-finer than the 256-pixel input, and a 2048^2 atlas would be 2.5 M network queries."""
+finer than the 128-pixel input (~15 mm a pixel on a person); 512^2 samples the surface every
+~3 mm (about 130k queries for a person) where 1024^2 cost 4x the queries, and renders of
+either atlas differ from the vertex albedo by about 0.1 of 255 on average (README, speed)."""
 
 
 @dataclass
@@ -49,7 +53,7 @@ class BakedMesh:
     normals: np.ndarray | None = None
     """(W, 3) float32 unit vertex normals (for per-texel relighting), or None."""
     covered: np.ndarray | None = None
-    """(S, S) bool: texels whose centre lies inside a chart."""
+    """(S, S) bool: texels inside a chart, found on the query grid (nearest-upsampled to S)."""
     timings: dict | None = None
 
 
@@ -73,7 +77,7 @@ def bake_albedo(vertices: np.ndarray, faces: np.ndarray, size: int = 2048,
     t0 = time.perf_counter()
     extra = [a for a in (vertex_albedo, normals) if a is not None]
     vals = np.concatenate([np.asarray(a, np.float64) for a in extra], 1) if extra else None
-    v, f, vals = cluster_decimate(vertices, faces, max_faces, vals)
+    v, f, vals = quadric_decimate(vertices, faces, max_faces, vals)
     va, nrm = None, None
     if vals is not None:
         k = 0
@@ -89,7 +93,9 @@ def bake_albedo(vertices: np.ndarray, faces: np.ndarray, size: int = 2048,
     cb("unwrap", 1, 1)
     t2 = time.perf_counter()
     av = v[vmap]  # (W, 3)
-    face_id, bary = rasterize_uv(uv, af, qs)
+    # on a query grid coarser than the atlas, charts narrower than a query texel must still get
+    # their own colour: every texel a face touches is sampled (on that face)
+    face_id, bary = (rasterize_uv_conservative if qs < size else rasterize_uv)(uv, af, qs)
     cov = face_id >= 0
     fid = face_id[cov]
     w = bary[cov].astype(np.float64)[:, :, None]  # (K, 3, 1)
@@ -111,7 +117,9 @@ def bake_albedo(vertices: np.ndarray, faces: np.ndarray, size: int = 2048,
         import cv2
 
         tex = cv2.resize(tex, (size, size), interpolation=cv2.INTER_LINEAR)
-        cov_full = rasterize_uv(uv, af, size)[0] >= 0
+        # not rasterize_uv at the full size: 1.8 s of CPU for 2048^2, for a mask nothing reads
+        # closer than the query grid's texel
+        cov_full = cv2.resize(cov.astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST) > 0
     else:
         cov_full = cov
     t5 = time.perf_counter()
