@@ -53,16 +53,20 @@ def _usage() -> tuple[float, float, float]:
     return time.perf_counter(), r.ru_utime, r.ru_stime
 
 
-def matmul_peak(n: int = 2048, reps: int = 5) -> float:
-    """fp32 GFLOP/s of an n x n matmul in this process."""
+def matmul_peak(n: int = 2048, reps: int = 5) -> tuple[float, float]:
+    """fp32 GFLOP/s of an n x n matmul in this process: per wall second, and per CPU second
+    (user + system over all threads: on a loaded machine the ratio to this one still means
+    something)."""
     import torch
 
     a, b = torch.randn(n, n), torch.randn(n, n)
     a @ b
-    t = time.perf_counter()
+    t0 = _usage()
     for _ in range(reps):
         a @ b
-    return 2 * n ** 3 * reps / (time.perf_counter() - t) / 1e9
+    t1 = _usage()
+    flop = 2 * n ** 3 * reps / 1e9
+    return flop / (t1[0] - t0[0]), flop / (t1[1] + t1[2] - t0[1] - t0[2])
 
 
 def mlp_flops_per_point(cfg, in_dim: int | None = None) -> float:
@@ -193,7 +197,7 @@ def presets_table(presets: list[str], peak: float) -> None:
             t = time.perf_counter()
             model.query_sdf(enc, pts)
             t_batch = time.perf_counter() - t
-        gf = mlp_flops_per_point(cfg) * n / t_batch / 1e9
+        gf = mlp_flops_per_point(cfg, model.field.in_dim) * n / t_batch / 1e9
         q = {res: extract_mesh(lambda p: person(p), MeshConfig(resolution=res)).stats.queries for res in (256, 512)}
         print(f"| {name} | {count_parameters(model) / 1e6:.1f} M | {t_enc:.2f} | {t_batch:.2f} | {gf:.1f} ({100 * gf / peak:.0f} %) "
               f"| {q[256]:,} ({100 * q[256] / 257 ** 3:.2f} %) | {q[512]:,} ({100 * q[512] / 513 ** 3:.2f} %) |")
@@ -215,9 +219,10 @@ def main() -> None:
         Path(args.stages_json).write_text(json.dumps(stages(image, True, cli_args)))
         return
 
-    peak = matmul_peak()
+    peak, peak_cpu = matmul_peak()
     print(f"machine load (1 / 5 / 15 min): {' / '.join(f'{x:.1f}' for x in os.getloadavg())}; "
-          f"{os.cpu_count()} CPUs; fp32 matmul peak of this process {peak:.1f} GFLOP/s\n")
+          f"{os.cpu_count()} CPUs; fp32 matmul peak of this process {peak:.1f} GFLOP/s "
+          f"({peak_cpu:.1f} per CPU second)\n")
     versions = [("now", ROOT)]
     if args.baseline != "none":
         versions.insert(0, (f"before ({args.baseline})", worktree(args.baseline)))
@@ -237,16 +242,20 @@ def main() -> None:
                 subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(root)], check=False)
 
     print(f"`phorhum reconstruct {args.image} {args.cli_args}` at 256³, whole process, median of {args.runs}:\n")
-    print("| version | untextured: wall s | user s | system s (share of wall) | page faults | `--texture`: wall s | user s | system s (share) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| version | untextured: wall s | user s | system s (% of wall, % of CPU) | page faults "
+          "| `--texture`: wall s | user s | system s (% of wall, % of CPU) | page faults |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, _ in versions:
-        a, b = whole[name, False], whole[name, True]
-        print(f"| {name} | {a['wall']:.1f} | {a['user']:.1f} | {a['sys']:.1f} ({100 * a['sys'] / a['wall']:.0f} %) | "
-              f"{a['faults'] / 1e6:.2f} M | {b['wall']:.1f} | {b['user']:.1f} | {b['sys']:.1f} ({100 * b['sys'] / b['wall']:.0f} %) |")
+        cells = []
+        for tex in (False, True):
+            r = whole[name, tex]
+            cells.append(f"{r['wall']:.1f} | {r['user']:.1f} | {r['sys']:.1f} ({100 * r['sys'] / r['wall']:.0f} %, "
+                         f"{100 * r['sys'] / (r['user'] + r['sys']):.0f} %) | {r['faults'] / 1e6:.2f} M")
+        print(f"| {name} | " + " | ".join(cells) + " |")
     if len(versions) == 2:
         n0, n1 = versions[0][0], versions[1][0]
         print(f"| speed-up | {whole[n0, False]['wall'] / whole[n1, False]['wall']:.2f}x | | | | "
-              f"{whole[n0, True]['wall'] / whole[n1, True]['wall']:.2f}x | | |")
+              f"{whole[n0, True]['wall'] / whole[n1, True]['wall']:.2f}x | | | |")
 
     print("\nStages of one in-process run with `--texture` (wall / user / system seconds):\n")
     print("| stage | " + " | ".join(name for name, _ in versions) + (" | wall ratio |" if len(versions) == 2 else " |"))
@@ -261,11 +270,14 @@ def main() -> None:
     print()
     for name, _ in versions:
         s = st[name]
-        q, oct_wall = s["queries"], s["stages"]["octree"][0]
+        q, (oct_wall, oct_user, oct_sys) = s["queries"], s["stages"]["octree"]
         gf = s["flops_per_query"] * q / oct_wall / 1e9
+        gf_cpu = s["flops_per_query"] * q / (oct_user + oct_sys) / 1e9
+        pk, pk_cpu = s["peak"]
         print(f"- {name}: {q:,} SDF queries ({100 * q / 257 ** 3:.2f} % of 257³), {s['faces']:,} faces; octree stage "
-              f"{gf:.1f} GFLOP/s of f's MLP = {100 * gf / s['peak']:.0f} % of that process's matmul peak "
-              f"({s['peak']:.1f} GFLOP/s, {s['threads']} threads; code from {Path(s['module']).parent.parent})")
+              f"{gf:.1f} GFLOP/s of f's MLP = {100 * gf / pk:.0f} % of that process's matmul peak "
+              f"({pk:.1f} GFLOP/s, {s['threads']} threads); per CPU second {gf_cpu:.1f} = {100 * gf_cpu / pk_cpu:.0f} % "
+              f"of {pk_cpu:.1f}; code from {Path(s['module']).parent.parent}")
     if args.presets:
         print()
         presets_table(args.presets.split(","), peak)

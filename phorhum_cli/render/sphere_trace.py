@@ -193,6 +193,9 @@ def render_views(model, enc, height: int, width: int, n_sign: int = 64, n_steps:
     ``normal_front``, ``normal_back`` (B, H, W, 3) unit camera-frame normals (0 on background),
     ``mask_front``, ``mask_back`` (B, H, W) bool, ``depth_front`` (B, H, W) z in metres (0 off).
     """
+    from ..io.memory import keep_freed_memory
+
+    keep_freed_memory()  # each chunk's sign-test samples (MBs) reuse the last chunk's memory
     B = enc.features.shape[0]
     dev = enc.features.device
     uu, vv = camera.pixel_ndc(height, width)
