@@ -233,4 +233,5 @@ def group_layout(rec: dict, subjects: list, width: int, height: int, same_photo:
     z0 = max(focal * tall / HEIGHT_NDC, focal * ((x1 - x0) / 2) / (0.9 * width / height))
     z0 = max(z0, zc - min(p.z for p in ps) + 1.0)  # the nearest stays a metre in front of the camera
     out = [Placement(x=p.x - (x0 + x1) / 2, z=p.z - zc + z0, yaw=p.yaw, scale=p.scale) for p in ps]
-    return GroupLayout(focal_ndc=focal, ground=FEET_V * z0 / focal, placements=out)
+    # the nearest person's feet where an automatic layout puts feet; the others stand behind
+    return GroupLayout(focal_ndc=focal, ground=FEET_V * min(p.z for p in out) / focal, placements=out)
