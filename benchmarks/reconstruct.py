@@ -11,7 +11,8 @@ at a previous version, measured in one run; prints Markdown tables (see README).
    ``phorhum reconstruct IMAGE`` untextured and with ``--texture``; median wall, user and system
    seconds (from ``wait4``), minor page faults.
 3. One in-process run per version with ``--texture`` whose stages (detect, fit, encode, octree,
-   colour, previews, bake, the rest = start-up, loading and writing) are timed with
+   colour, previews, photo albedo, light fit, avatar rig, bake, the rest = loading and writing)
+   are timed with
    ``getrusage`` (all threads): wall, user, system. The octree row also gives the SDF queries
    and their throughput in GFLOP/s of f's MLP, beside the matmul peak of step 1.
 
@@ -42,10 +43,14 @@ STAGES = [("phorhum_cli.pipeline", "find_person_crop", "detect"),
           ("phorhum_cli.pipeline", "drop_floaters", "octree"),
           ("phorhum_cli.pipeline", "_batched_query", "colour"),
           ("phorhum_cli.pipeline", "render_previews", "previews"),
+          ("phorhum_cli.texture.photo_albedo", "attach_photo_albedo", "photo albedo"),
+          ("phorhum_cli.light", "save_fitted_light", "light fit"),
+          ("phorhum_cli.avatar.animation", "rig_result_dir", "avatar"),
           ("phorhum_cli.texture", "bake_result_dir", "bake")]
 """(module, function, stage): what each stage of the in-process run is made of (the outermost
 wrapped call counts, so the encode inside bake counts as bake)."""
-ROWS = ["detect", "fit", "encode", "octree", "colour", "previews", "bake", "rest", "total"]
+ROWS = ["detect", "fit", "encode", "octree", "colour", "previews", "photo albedo", "light fit", "avatar", "bake",
+        "rest", "total"]
 
 
 def _usage() -> tuple[float, float, float]:
@@ -110,8 +115,11 @@ def stages(image: str, texture: bool, cli_args: list[str]) -> dict:
         return inner
 
     for mod, name, stage in STAGES:
-        m = importlib.import_module(mod)
-        setattr(m, name, wrap(getattr(m, name), stage))
+        try:  # a stage a version does not have stays at 0
+            m = importlib.import_module(mod)
+            setattr(m, name, wrap(getattr(m, name), stage))
+        except (ImportError, AttributeError):
+            pass
     from phorhum_cli.io.checkpoints import load_model, resolve_device
 
     model = load_model(None, resolve_device("auto"))
