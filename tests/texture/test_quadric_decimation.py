@@ -56,3 +56,16 @@ def test_conservative_raster_gives_slivers_their_own_texels():
     assert np.array_equal(f1[inside], f0[inside])  # texel centres inside a face keep it
     assert (f1 >= 0).sum() > inside.sum()  # and the border texels a face touches are added
     assert b1[f1 >= 0].min() >= -1e-6 and np.allclose(b1[f1 >= 0].sum(-1), 1.0)  # points on the face
+
+
+def test_dilation_copies_the_nearest_chart_texel_and_fills_the_rest_with_the_mean():
+    from phorhum_cli.texture.atlas import dilate
+
+    tex = np.zeros((32, 32, 3), np.float32)
+    cov = np.zeros((32, 32), bool)
+    tex[4:8, 4:8], cov[4:8, 4:8] = 0.2, True  # two charts
+    tex[20:24, 20:24], cov[20:24, 20:24] = 0.8, True
+    out = dilate(tex, cov, passes=3)
+    assert np.allclose(out[cov], tex[cov])  # charts untouched
+    assert np.allclose(out[9, 6], 0.2) and np.allclose(out[18, 21], 0.8)  # gutters: nearest chart
+    assert np.allclose(out[0, 31], 0.5)  # beyond 3 texels: the mean chart colour
