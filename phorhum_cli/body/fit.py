@@ -77,9 +77,15 @@ class FitConfig:
     w_shape: float = 0.02
     w_balance: float = 0.05
     """Weight of the balance prior: (depth offset of the shoulders from the ankles / 10 cm)^2."""
-    w_knee: float = 0.0
-    """Weight of the straight-leg prior: (knee flexion / 0.35 rad)^2 per leg. A photo from the
-    front does not show whether the knees are bent toward the camera."""
+    w_knee: float = 0.1
+    """Weight of the straight-leg prior: (knee flexion beyond ``knee_free`` / 0.35 rad)^2 per leg.
+    A photo from the front does not show whether the knees are bent toward the camera: without
+    it the real photo pifu_ryota (straight legs) came out with both knees bent 42-45 deg (a squat
+    seen from the side), with it about 20 deg. On 20 generated people (benchmarks/fit.py's set,
+    every 3rd) the unthresholded form at weight 0.05 changed PA-MPJPE 56.7 -> 57.2 mm and
+    Procrustes IoU 0.560 -> 0.559: no loss where the truth is known."""
+    knee_free: float = 0.25
+    """Knee flexion (rad) the straight-leg prior leaves free: relaxed and walking knees bend."""
     min_visibility: float = 0.5
     """Landmarks with a lower MediaPipe visibility are ignored."""
     hypotheses: bool = True
@@ -292,7 +298,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             hinge = F.relu(bones[:, i_lowarm, 0]) ** 2 + F.relu(-bones[:, i_lowleg, 0]) ** 2
             e["hinge"] = cfg.w_hinge * hinge.sum(1) * 10.0
             if cfg.w_knee > 0:
-                e["knee"] = cfg.w_knee * (F.relu(bones[:, i_lowleg, 0]) / 0.35).pow(2).sum(1)
+                e["knee"] = cfg.w_knee * (F.relu(bones[:, i_lowleg, 0] - cfg.knee_free) / 0.35).pow(2).sum(1)
             e["shape"] = cfg.w_shape * (torch.sigmoid(phen_logit) - 0.5).pow(2).sum(1) * 10.0
         up = rotation()[:, :, 2]  # Anny +Z (up) in the camera frame; upright is -y
         e["upright"] = cfg.w_upright * (1.0 + up[:, 1]) * 10.0

@@ -44,7 +44,9 @@ def main() -> None:
     Usage errors (unknown option, missing argument) are Typer's own: usage text, exit code 2.
     """
     from phorhum_cli.errors import PhorhumError
+    from phorhum_cli.io.memory import keep_freed_memory
 
+    keep_freed_memory()  # before any command's work: the fit and detection allocate too
     try:
         app()
     except PhorhumError as exc:

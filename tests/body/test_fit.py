@@ -73,3 +73,22 @@ def test_silhouette_keeps_body_inside_mask(body):
     res = fit_body(body, _landmarks(body, true), mask, FitConfig())
     q = np.clip(np.round((camera.project_np(body.mesh(res.params)) + 1) * 256).astype(int), 0, 511)
     assert mask[q[:, 1], q[:, 0]].mean() > 0.99
+
+
+def test_real_photo_front_view_keeps_the_legs_straight(body):
+    """pifu_ryota stands with straight legs; from the front the photo cannot show knees bent
+    toward the camera, and without the straight-leg prior the fit squats (42-45 deg; ~20 with it)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from phorhum_cli.body.photo import fit_photo
+    from phorhum_cli.io.images import load_image
+
+    img = load_image(Path(__file__).resolve().parents[2] / "examples" / "pifu_ryota.png")
+
+    def knees(cfg):
+        rv = fit_photo(img, "pifu_ryota", cfg=cfg).fit.params.bone_rotvecs
+        return [math.degrees(np.linalg.norm(rv[b])) for b in ("lowerleg01.L", "lowerleg01.R")]
+
+    assert max(knees(FitConfig())) < 27.0
+    assert min(knees(replace(FitConfig(), w_knee=0.0))) > 30.0
