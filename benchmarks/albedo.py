@@ -28,6 +28,9 @@ from phorhum_cli.pipeline import Reconstruction  # noqa: E402
 from phorhum_cli.texture.photo_albedo import PhotoAlbedoConfig  # noqa: E402
 
 KEYS = ("front_psnr", "front_ssim", "back_psnr", "back_ssim", "front_union_psnr")
+SOURCES = ("network", "photo", "truelight", "formula")
+LABELS = {"network": "network", "photo": "**photo**", "truelight": "photo, true light (diagnostic)",
+          "formula": "I / s, true light and true normals (diagnostic)"}
 
 
 def cached_reconstruction(path: Path, make) -> Reconstruction:
@@ -80,7 +83,9 @@ def main() -> None:
                                     lambda: reconstruct_example(model, ex, args.resolution, args.body))
         t_rec = time.perf_counter() - t
         t = time.perf_counter()
-        row, pics = score_albedo(rec, ex, cfg)
+        with np.load(f) as z:
+            sh9 = z["sh9"] if "sh9" in z.files else None
+        row, pics = score_albedo(rec, ex, cfg, true_sh9=sh9)
         row["score_s"] = time.perf_counter() - t
         row["reconstruct_s"] = t_rec
         rows.append(row)
@@ -91,7 +96,7 @@ def main() -> None:
               f"{row.get('photo_front_ssim', math.nan):.3f}  back psnr {row.get('network_back_psnr', math.nan):.2f} / "
               f"{row.get('photo_back_psnr', math.nan):.2f}  ({t_rec:.0f} s + {row['score_s']:.1f} s)", flush=True)
     mean = {}
-    for src in ("network", "photo"):
+    for src in SOURCES:
         for k in KEYS:
             vals = [r[f"{src}_{k}"] for r in rows if f"{src}_{k}" in r and np.isfinite(r[f"{src}_{k}"])]
             mean[f"{src}_{k}"] = float(np.mean(vals)) if vals else None
@@ -103,15 +108,17 @@ def main() -> None:
               "notes": {"front_*": "seen pixels (camera ray hits the reconstruction, inside the true mask), "
                                    "albedo queried per pixel, against albedo_front",
                         "back_*": "vertex albedo of both meshes turned 180 degrees, union of the masks (runner convention)",
-                        "front_union_psnr": "vertex albedo render, union of the masks (runner's albedo_psnr)"}}
+                        "front_union_psnr": "vertex albedo render, union of the masks (runner's albedo_psnr)",
+                        "truelight_*": "diagnostic: photo albedo with the true light's shading at the reconstructed normals",
+                        "formula_*": "diagnostic: I / s with the true light at the true normals (the de-lighting formula alone)"}}
     (out / "results.json").write_text(json.dumps(record, indent=1, default=float))
     lines = [f"# Albedo: photo vs network ({len(rows)} examples of {args.data}, stride {args.stride}, "
              f"{Path(ck).name}, body {args.body})", "",
              "| albedo | front PSNR (seen) | front SSIM (seen) | back PSNR | back SSIM | front PSNR (union, vertex) |",
              "|---|---|---|---|---|---|"]
-    for src in ("network", "photo"):
+    for src in SOURCES:
         vals = [mean[f"{src}_{k}"] for k in KEYS]
-        lines.append(f"| {src} | " + " | ".join("–" if v is None else f"{v:.3f}" if "ssim" in k else f"{v:.2f}"
+        lines.append(f"| {LABELS[src]} | " + " | ".join("–" if v is None else f"{v:.3f}" if "ssim" in k else f"{v:.2f}"
                                                 for k, v in zip(KEYS, vals)) + " |")
     lines += ["", "| example | net front | photo front | net SSIM | photo SSIM | net back | photo back |",
               "|---|---|---|---|---|---|---|"]
@@ -121,7 +128,7 @@ def main() -> None:
                          f"{r['network_front_ssim']:.3f} | {r['photo_front_ssim']:.3f} | {r['network_back_psnr']:.2f} | "
                          f"{r['photo_back_psnr']:.2f} |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines[:6]))
+    print("\n".join(lines[:8]))
 
 
 if __name__ == "__main__":

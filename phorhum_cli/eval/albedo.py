@@ -34,13 +34,23 @@ def reconstruct_example(model, ex, resolution: int = 256, body: str = "fit", dev
         net_in = np.where(ex.mask.astype(bool)[..., None], ex.image, np.uint8(255))
     kw = {}
     if getattr(getattr(model, "cfg", None), "prior", "ellipsoid") == "body":
-        kw["body"] = example_body(ex, body, device)
+        from ..errors import NoPersonError
+
+        try:
+            kw["body"] = example_body(ex, body, device)
+        except NoPersonError:  # as the runner and reconstruct: the body-free network
+            from ..io.checkpoints import BODY_FREE_WEIGHTS, load_model
+
+            model = load_model(BODY_FREE_WEIGHTS, device)
     return run(model, net_in, MeshConfig(resolution=resolution), device, **kw)
 
 
-def score_albedo(rec, ex, cfg=None) -> tuple[dict, dict]:
+def score_albedo(rec, ex, cfg=None, true_sh9: np.ndarray | None = None) -> tuple[dict, dict]:
     """Score both albedo sources of the reconstruction ``rec`` of ``ex`` (runner.Example).
 
+    ``true_sh9`` (9, 3): the example's true light; adds two diagnostic rows of the front score:
+    ``truelight`` (the photo albedo with the true light's shading at the reconstructed normals)
+    and ``formula`` (I / s with the true light at the true normals: the de-lighting alone).
     Returns (row: metric -> float, pictures: name -> (R, R, 3) float images).
     """
     from ..render.mesh_render import render_mesh, turn_around
@@ -77,6 +87,19 @@ def score_albedo(rec, ex, cfg=None) -> tuple[dict, dict]:
     for name in ("network", "photo"):
         row[f"{name}_front_psnr"] = M.psnr(gt_seen, front[name], seen)
         row[f"{name}_front_ssim"] = M.ssim(gt_seen, front[name], seen)
+    if true_sh9 is not None:
+        from ..render import sh as SH
+        from ..texture.photo_albedo import delight
+
+        st = SH.shading(rec.normals, true_sh9).astype(np.float32)
+        pt = PhotoAlbedo(rec.vertices, rec.faces, rec.normals, st, rec.albedo, ex.image, mask.astype(np.float32), cfg)
+        img = np.zeros((R * R, 3), np.float32)
+        img[hit] = pt.query(pts, network_albedo=net_px)[0]
+        img = img.reshape(R, R, 3) * seen[..., None]
+        form = delight(ex.image, SH.shading(ex.normal_front, true_sh9), cfg.shading_floor) * seen[..., None]
+        for name, im in (("truelight", img), ("formula", form)):
+            row[f"{name}_front_psnr"] = M.psnr(gt_seen, im, seen)
+            row[f"{name}_front_ssim"] = M.ssim(gt_seen, im, seen)
     row["seen_pixels"] = int(seen.sum())
     wimg = np.zeros(R * R, np.float32)
     wimg[hit] = w_px

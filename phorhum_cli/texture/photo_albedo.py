@@ -10,12 +10,16 @@ Per query point x (camera frame):
 
 * **seen?** the camera ray through x first hits the reconstructed mesh within
   ``depth_tolerance`` of x (Embree, :mod:`phorhum_cli.render.raycast`);
-* **de-lit colour** ``clip(I(π(x)) / max(s, floor), 0, 1)``: I sampled bilinearly from the photo
+* **de-lit colour** ``I(π(x)) / max(s, floor)``, clamped to 1 keeping its hue: I sampled bilinearly from the photo
   kept in the crop's frame (:func:`crop_photo`; the crop transform of the detector, at the
-  photo's own resolution), s interpolated from the mesh's per-vertex s(n, l) of the input light;
+  photo's own resolution), s interpolated from the mesh's per-vertex s(n, l) of the input light.
+  Albedo cannot exceed 1: when more than 1 % of the seen regions would de-light above it, the
+  estimated light is too dim and s is scaled up once for the whole surface (``ceiling_percentile``;
+  without it a brightly lit face comes out white);
 * **weight** w in [0, 1]: the view angle (``cos_lo`` → ``cos_hi``), the distance to the
-  reconstructed silhouette and the eroded matte (no background colour bleeds in), and 0 where the
-  photo is saturated (clipping hides the albedo);
+  reconstructed silhouette and the eroded matte (no background colour bleeds in). Where the photo
+  is clipped, I / s is only a lower bound of the albedo: there the larger of it and the matched
+  network albedo is taken;
 * **network albedo, colour-matched**: the network's albedo times a per-region gain, the
   neighbourhood mean (in log space, over the ``match_neighbours`` nearest confidently seen
   vertices) of de-lit / network. A region is thus the nearby seen surface: the back of a dark
@@ -68,13 +72,17 @@ class PhotoAlbedoConfig:
     matte_erode: float = 0.006
     """Share of the crop side the matte is eroded by before it weights the photo."""
     saturation: float = 0.985
-    """Photo values above this (any channel) are clipped light: weight falls to 0 at 1.0."""
-    match_neighbours: int = 48
+    """Photo values above this (any channel) are clipped light: I / s is a lower bound there."""
+    match_neighbours: int = 256
     """Seen vertices whose de-lit / network ratio is averaged into a vertex's colour gain."""
     match_min_weight: float = 0.5
     """Only vertices seen with at least this weight measure the colour gain."""
     gain_limit: float = 8.0
     """Colour gains are clamped to [1 / gain_limit, gain_limit]."""
+    ceiling_percentile: float = 99.0
+    """Albedo cannot exceed 1, so I / s above 1 over a region means the estimated shading is too
+    dark: it is scaled up until this percentile of the regional (``match_neighbours`` seen
+    vertices) de-lit luminance is 1 (never scaled down; 100 or more: off)."""
 
     def __post_init__(self) -> None:
         if not 64 <= self.max_side <= 8192:
@@ -85,6 +93,8 @@ class PhotoAlbedoConfig:
             raise ConfigError(f"need -1 <= cos_lo ({self.cos_lo}) < cos_hi ({self.cos_hi}) <= 1")
         if self.depth_tolerance <= 0 or self.edge_band < 0 or self.matte_erode < 0:
             raise ConfigError("depth_tolerance must be > 0, edge_band and matte_erode >= 0")
+        if not 50.0 <= self.ceiling_percentile:
+            raise ConfigError(f"ceiling_percentile {self.ceiling_percentile} must be >= 50 (100 or more: off)")
         if self.match_neighbours < 1 or self.gain_limit < 1.0:
             raise ConfigError(f"match_neighbours ({self.match_neighbours}) must be >= 1 and "
                               f"gain_limit ({self.gain_limit}) >= 1")
@@ -98,14 +108,18 @@ def check_source(albedo: str) -> str:
 
 
 def delight(photo: np.ndarray, shading: np.ndarray, floor: float = PhotoAlbedoConfig.shading_floor) -> np.ndarray:
-    """Return the de-lit albedo clip(I / max(s, floor), 0, 1): photo, shading (..., 3) -> (..., 3) float32.
+    """Return the de-lit albedo I / max(s, floor) clamped to [0, 1]: photo, shading (..., 3) ->
+    (..., 3) float32.
 
+    The clamp keeps the hue: a colour above 1 is divided by its largest channel (a face lit
+    brighter than the estimated light says stays skin-coloured instead of clipping to white).
     ``photo`` in [0, 1] (float) or uint8.
     """
     I = np.asarray(photo, np.float32)
     if np.asarray(photo).dtype == np.uint8:
         I = I / 255.0
-    return np.clip(I / np.maximum(np.asarray(shading, np.float32), floor), 0.0, 1.0)
+    a = np.maximum(I / np.maximum(np.asarray(shading, np.float32), floor), 0.0)
+    return (a / np.maximum(a.max(-1, keepdims=True), 1.0)).astype(np.float32)
 
 
 def _smoothstep(lo: float, hi: float, x: np.ndarray) -> np.ndarray:
@@ -200,10 +214,14 @@ class PhotoAlbedo:
         self.tree = cKDTree(self.vertices)
         self.weight_map = self._weight_map(matte)
         # colour gains from the vertices themselves: the seen ones measure de-lit / network
-        delit, w = self._seen(self.vertices)
+        delit, w, clipped = self._seen(self.vertices)
+        self.shading_scale = self._shading_scale(w, clipped)
+        if self.shading_scale != 1.0:
+            self.shading = self.shading * np.float32(self.shading_scale)
+            delit, w, clipped = self._seen(self.vertices)
         self.vertex_weight = w
-        self.gain = self._gains(delit, w)
-        self._vertex_albedo = self._blend(delit, w, self.network_albedo * self.gain)
+        self.gain = self._gains(delit, np.where(clipped, 0.0, w))
+        self._vertex_albedo = self._blend(delit, w, clipped, self.network_albedo * self.gain)
 
     # -- image-space weight: reconstructed silhouette and matte -------------------------------
     def _weight_map(self, matte) -> np.ndarray:
@@ -229,25 +247,27 @@ class PhotoAlbedo:
         return w.astype(np.float32)
 
     # -- the seen side --------------------------------------------------------------------
-    def _seen(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """De-lit photo colour (N, 3) and its weight (N,) (0 where unseen) at points (N, 3)."""
+    def _seen(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """De-lit photo colour (N, 3), its weight (N,) (0 where unseen) and whether the photo is
+        clipped there (N,) bool, at points (N, 3)."""
         cfg = self.cfg
         p = np.asarray(points, np.float64)
         N = len(p)
         delit = np.zeros((N, 3), np.float32)
         w = np.zeros(N, np.float32)
+        clipped = np.zeros(N, bool)
         r = np.linalg.norm(p, axis=1)
         ok = r > 1e-6
         d = np.zeros_like(p)
         d[ok] = p[ok] / r[ok, None]
         idx = np.flatnonzero(ok)
         if len(idx) == 0:
-            return delit, w
+            return delit, w, clipped
         h = self.caster.first_hits(np.zeros((len(idx), 3)), d[idx])
         seen = h.hit & (r[idx] - h.t < cfg.depth_tolerance)
         idx, face, bary = idx[seen], h.face[seen], h.bary[seen].astype(np.float32)
         if len(idx) == 0:
-            return delit, w
+            return delit, w, clipped
         fv = self.faces[face]  # (K, 3)
         n = (self.normals[fv] * bary[:, :, None]).sum(1)  # (K, 3)
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-8)
@@ -255,11 +275,35 @@ class PhotoAlbedo:
         cos = -np.einsum("kd,kd->k", n, d[idx].astype(np.float32))
         uv = camera.project_np(p[idx])  # (K, 2)
         col = sample_bilinear(self.photo, uv)  # (K, 3)
-        sat = 1.0 - _smoothstep(cfg.saturation, 1.0, col.max(1))
-        wk = _smoothstep(cfg.cos_lo, cfg.cos_hi, cos) * sample_bilinear(self.weight_map, uv) * sat
+        wk = _smoothstep(cfg.cos_lo, cfg.cos_hi, cos) * sample_bilinear(self.weight_map, uv)
         delit[idx] = delight(col, s, cfg.shading_floor)
         w[idx] = np.clip(wk, 0.0, 1.0)
-        return delit, w
+        clipped[idx] = col.max(1) >= cfg.saturation
+        self._ratio = np.zeros(N, np.float32)  # luminance of I / s before the clamp (for the ceiling)
+        lum = np.array([0.2126, 0.7152, 0.0722], np.float32)
+        self._ratio[idx] = (col @ lum) / np.maximum(s @ lum, cfg.shading_floor)
+        return delit, w, clipped
+
+    def _shading_scale(self, w: np.ndarray, clipped: np.ndarray) -> float:
+        """One scale (>= 1) of the input light's shading: raised until the ``ceiling_percentile``
+        of the regional de-lit luminance over the confidently seen, unclipped vertices is 1."""
+        cfg = self.cfg
+        sel = (w >= cfg.match_min_weight) & ~clipped
+        if sel.sum() < 20:
+            return 1.0
+        r = self._ratio[sel]  # luminance of I / s
+        scale = 1.0
+        if cfg.ceiling_percentile < 100.0:
+            # regional means (the nearest match_neighbours seen vertices): one vertex's ratio is
+            # noisy (its normal, a pixel of the neighbouring layer), a region's is not
+            from scipy.spatial import cKDTree
+
+            pts = self.vertices[sel]
+            k = min(cfg.match_neighbours, len(pts))
+            _, nb = cKDTree(pts).query(pts[:: max(1, len(pts) // 4000)], k=k, workers=1)
+            regional = r[nb.reshape(-1, k)].mean(1)
+            scale *= max(1.0, float(np.percentile(regional / scale, cfg.ceiling_percentile)))
+        return scale
 
     def _gains(self, delit: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Per vertex colour gain (V, 3): the weighted log-mean of de-lit / network over the
@@ -275,17 +319,23 @@ class PhotoAlbedo:
         eps = 0.02
         rho = np.log(delit[conf] + eps) - np.log(self.network_albedo[conf] + eps)  # (C, 3)
         k = min(cfg.match_neighbours, len(conf))
-        _, nb = cKDTree(self.vertices[conf]).query(self.vertices, k=k, workers=1)
-        nb = nb.reshape(V, k)  # (V, k)
-        wt = w[conf][nb]  # (V, k)
-        g = np.einsum("vk,vkc->vc", wt, rho[nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
+        tree, wc = cKDTree(self.vertices[conf]), w[conf]
+        g = np.empty((V, 3), np.float32)
+        step = max(1, 2_000_000 // k)  # bounded memory: (step, k) neighbours at a time
+        for i in range(0, V, step):
+            _, nb = tree.query(self.vertices[i:i + step], k=k, workers=1)
+            nb = nb.reshape(-1, k)  # (n, k)
+            wt = wc[nb]  # (n, k)
+            g[i:i + step] = np.einsum("vk,vkc->vc", wt, rho[nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
         lim = np.log(cfg.gain_limit)
         return np.exp(np.clip(g, -lim, lim)).astype(np.float32)
 
     @staticmethod
-    def _blend(delit: np.ndarray, w: np.ndarray, matched: np.ndarray) -> np.ndarray:
+    def _blend(delit: np.ndarray, w: np.ndarray, clipped: np.ndarray, matched: np.ndarray) -> np.ndarray:
+        matched = np.clip(matched, 0.0, 1.0)
+        delit = np.where(clipped[:, None], np.maximum(delit, matched), delit)  # clipped: a lower bound
         w = w[:, None]
-        return np.clip(w * delit + (1.0 - w) * np.clip(matched, 0.0, 1.0), 0.0, 1.0).astype(np.float32)
+        return np.clip(w * delit + (1.0 - w) * matched, 0.0, 1.0).astype(np.float32)
 
     # -- queries --------------------------------------------------------------------------
     def vertex_albedo(self) -> np.ndarray:
@@ -306,8 +356,8 @@ class PhotoAlbedo:
         gain = np.einsum("nk,nkc->nc", iw, self.gain[nb])
         net = (np.einsum("nk,nkc->nc", iw, self.network_albedo[nb]) if network_albedo is None
                else np.clip(np.asarray(network_albedo, np.float32), 0.0, 1.0))
-        delit, w = self._seen(p)
-        return self._blend(delit, w, net * gain), w
+        delit, w, clipped = self._seen(p)
+        return self._blend(delit, w, clipped, net * gain), w
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.query(points)[0]

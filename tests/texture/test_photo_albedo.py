@@ -74,7 +74,8 @@ def test_delight_returns_the_true_albedo_of_a_generated_example():
 
 def test_photo_albedo_on_the_true_mesh_and_shading_of_a_generated_example():
     """End to end through visibility, projection and per-vertex shading: the true surface and
-    true light give back the true front albedo where the photo is trusted (PSNR >= 25 dB)."""
+    true light give back the true front albedo where the photo is trusted and not clipped
+    (PSNR >= 25 dB; 22 % of this sunny picture is clipped, where I / s is only a lower bound)."""
     z = np.load(DATA)
     v, f = z["mesh_vertices"], z["mesh_faces"]
     vn = np.asarray(trimesh.Trimesh(v, f, process=False).vertex_normals, np.float32)
@@ -85,7 +86,7 @@ def test_photo_albedo_on_the_true_mesh_and_shading_of_a_generated_example():
     h = RayCaster(v, f).first_hits(np.zeros_like(dirs), dirs)
     out, w = pa.query(dirs[h.hit] * h.t[h.hit][:, None])
     gt = z["albedo_front"].reshape(-1, 3)[h.hit] / 255.0
-    trusted = w > 0.9
+    trusted = (w > 0.9) & (z["image"].reshape(-1, 3)[h.hit].max(1) < 251)
     assert trusted.mean() > 0.3
     psnr = 10 * np.log10(1.0 / np.mean((out[trusted] - gt[trusted]) ** 2))
     assert psnr >= 25.0, psnr
