@@ -52,8 +52,10 @@ _BONE_PRIOR = {"spine03": 8.0, "spine01": 8.0, "neck01": 4.0, "head": 2.0, "foot
 class FitConfig:
     """How the body is fitted."""
 
-    steps: tuple[int, int, int] = (40, 100, 60)
-    """Adam iterations of the three stages (placement; pose + shape; + silhouette)."""
+    steps: tuple[int, int, int] = (25, 60, 35)
+    """Adam iterations of the three stages (placement; pose + shape; + silhouette). On 20
+    generated people (benchmarks/fit.py's set, every 3rd) (40, 100, 60) gave PA-MPJPE 57.2 mm and
+    Procrustes IoU 0.559, these 120 iterations 57.1 mm and 0.559 in 60 % of the time."""
     lr: float = 0.03
     """Adam learning rate (rotation vectors in radians, translation in metres, phenotype logits)."""
     age: float = 0.6
