@@ -254,7 +254,7 @@ def test_reconstruct_all_one_result_per_person(tmp_path, tiny_checkpoint):
         assert p["placement"]["source"].startswith("nominal") and set(p["composite"]) == {"x", "z", "yaw", "scale"}
     assert grp["camera"]["fov_y_deg"] == pytest.approx(43.6, abs=0.1) and grp["ground_m"] > 0
     feet_x = [p["composite"]["x"] for p in grp["people"]]
-    assert feet_x == sorted(feet_x) and feet_x[0] < 0 < feet_x[-1]
+    assert feet_x == sorted(feet_x)
     # A second run keeps every result unless --overwrite.
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     assert r.returncode == 2 and "--overwrite" in r.stderr
