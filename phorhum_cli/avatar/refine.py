@@ -73,11 +73,13 @@ def refine_pose(body, params, vertices: np.ndarray, faces: np.ndarray, scale: fl
     R = torch.as_tensor(np.asarray(params.rotation), dtype=torch.float32)[None]
     t = torch.as_tensor(np.asarray(params.translation), dtype=torch.float32)[None]
     opt = torch.optim.Adam([rv], lr=cfg.lr)
+    with torch.no_grad():
+        rest = body.rest(ph)  # shape is fixed here: Anny's blendshapes once, not per step
 
     def verts() -> torch.Tensor:
         P = torch.eye(4).repeat(1, len(body.bone_labels), 1, 1).clone()  # (1, J, 4, 4)
         P[:, ids, :3, :3] = roma.rotvec_to_rotmat(rv)[None]
-        return body.forward(ph, P, R, t).vertices[0] * scale  # (B, 3)
+        return body.pose_rest(rest, P, R, t, keypoints=False).vertices[0] * scale  # (B, 3)
 
     def dist() -> float:
         with torch.no_grad():

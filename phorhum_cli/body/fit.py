@@ -230,15 +230,8 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
 
     def run(t: torch.Tensor):
         """-> keypoints (B, K, 3), silhouette vertices (B, n, 3), camera frame."""
-        m = body.model
-        ph = phenotype()
-        inputs = m.get_tensor_inputs(None, {k: ph[:, i] for i, k in enumerate(PHENOTYPES)}, None, None)
-        coeffs = m._get_phenotype_blendshape_coefficients(*inputs[1:])
-        rest = m.get_rest_model(coeffs)
-        transforms, _ = m.get_bone_transforms(pose_params(), rest["rest_bone_poses"])
-        v = body._skin(rest["rest_vertices"].expand(B, -1, -1), transforms, subset)  # (B, S', 3)
-        R = rotation()
-        v = v @ R.transpose(1, 2) + t[:, None]
+        rest = body.rest(phenotype(), subset)  # the read vertices only
+        v = body.pose_rest(rest, pose_params(), rotation(), t, keypoints=False).vertices  # (B, S', 3)
         kps = torch.einsum("ks,bsd->bkd", Wsub, v)  # (B, K, 3)
         return kps, v[:, sil_idx]
 

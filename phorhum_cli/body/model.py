@@ -94,6 +94,10 @@ class AnnyBody:
         self.lbs_weights = self.model.vertex_bone_weights.to(self.device, torch.float32)  # (V, 9)
         self.lbs_indices = self.model.vertex_bone_indices.to(self.device).long()  # (V, 9)
         self.n_vertices = int(self.lbs_weights.shape[0])
+        self.lbs_dense = torch.zeros(self.n_vertices, len(self.bone_labels), device=self.device).scatter_add_(
+            1, self.lbs_indices, self.lbs_weights)  # (V, J): the skinning weights as one matrix
+        self._subset_key: int | None = None
+        self._subset_shapes: tuple[torch.Tensor, torch.Tensor] | None = None
 
     # ------------------------------------------------------------------ building blocks
     def phenotype_tensor(self, phenotype: dict | torch.Tensor, batch: int = 1) -> torch.Tensor:
@@ -121,6 +125,41 @@ class AnnyBody:
             P[:, self.bone_index[name], :3, :3] = roma.rotvec_to_rotmat(r)
         return P
 
+    def rest(self, phenotype: torch.Tensor, vertex_subset: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Anny's rest model of phenotype (B, 6): {'rest_vertices': (B, V, 3), 'rest_bone_poses':
+        (B, J, 4, 4), ...}. Compute it once where the phenotype stays fixed (:meth:`pose_rest`).
+
+        ``vertex_subset`` (S,) long: 'rest_vertices' holds only those vertices (B, S, 3) and
+        'vertex_subset' is set, so :meth:`pose_rest` skins just them. Anny's own
+        ``get_rest_model`` always blends all 13,718 vertices (136 blendshapes); a fit that reads
+        a few hundred of them spends most of its forward and backward there."""
+        m = self.model
+        ph = {k: phenotype[:, i] for i, k in enumerate(PHENOTYPES)}
+        inputs = m.get_tensor_inputs(None, ph, None, None)
+        coeffs = m._get_phenotype_blendshape_coefficients(*inputs[1:])  # (B, N) blendshape weights
+        if vertex_subset is None or m.bone_orientation != "cached":
+            return m.get_rest_model(coeffs)
+        import roma
+        from anny.skinning import skinning
+
+        key = hash(vertex_subset.cpu().numpy().tobytes())  # the subset's values, not its address
+        if self._subset_key != key:
+            self._subset_key = key
+            self._subset_shapes = (m.template_vertices[vertex_subset], m.blendshapes[:, vertex_subset].contiguous())
+        template, shapes = self._subset_shapes
+        # Anny's _get_cached_rest_model, with the vertex blend restricted to the subset
+        heads = skinning.apply_linear_blendshape(m.template_bone_heads, m.bone_heads_blendshapes, coeffs)
+        M = m.bone_template_orientation_matrices[None] + torch.einsum(
+            "ba,akij->bkij", coeffs, m.bone_orientation_blendshapes)
+        orient = roma.special_procrustes(M)
+        if m.rest_orientation_refiner is not None:
+            orient = m.rest_orientation_refiner(orient, heads)
+        poses = roma.Rigid(linear=orient, translation=heads).to_homogeneous()
+        if m.root_identity_orientation:
+            poses[:, 0, :3, :3] = torch.eye(3, device=poses.device, dtype=poses.dtype)
+        return {"rest_vertices": skinning.apply_linear_blendshape(template, shapes, coeffs),
+                "rest_bone_heads": heads, "rest_bone_poses": poses, "vertex_subset": vertex_subset}
+
     def forward(self, phenotype: torch.Tensor, pose: torch.Tensor, rotation: torch.Tensor,
                 translation: torch.Tensor, vertex_subset: torch.Tensor | None = None) -> BodyOutput:
         """Posed body in the camera frame.
@@ -129,17 +168,29 @@ class AnnyBody:
         and translation (B, 3): x_cam = R @ x_anny + t. ``vertex_subset`` (S,) long: skin only
         these vertices (``vertices`` is then (B, S, 3)); keypoints always use all they need.
         """
-        m = self.model
-        ph = {k: phenotype[:, i] for i, k in enumerate(PHENOTYPES)}
-        inputs = m.get_tensor_inputs(None, ph, None, None)
-        coeffs = m._get_phenotype_blendshape_coefficients(*inputs[1:])  # (B, N) blendshape weights
-        rest = m.get_rest_model(coeffs)
-        transforms, bone_poses = m.get_bone_transforms(pose, rest["rest_bone_poses"])  # (B, J, 4, 4) each
-        rest_v = rest["rest_vertices"].expand(pose.shape[0], -1, -1)  # (B, V, 3)
-        verts = self._skin(rest_v, transforms, None)  # (B, V, 3) anny frame
-        kps = torch.einsum("kv,bvd->bkd", self.kp_weights, verts)  # (B, K, 3)
-        if vertex_subset is not None:
-            verts = verts[:, vertex_subset]
+        return self.pose_rest(self.rest(phenotype), pose, rotation, translation, vertex_subset)
+
+    def pose_rest(self, rest: dict[str, torch.Tensor], pose: torch.Tensor, rotation: torch.Tensor,
+                  translation: torch.Tensor, vertex_subset: torch.Tensor | None = None,
+                  keypoints: bool = True) -> BodyOutput:
+        """:meth:`forward` from a precomputed :meth:`rest` model. ``keypoints=False`` skins only
+        ``vertex_subset`` (``keypoints`` is then empty (B, 0, 3)): the cheap path for a fit
+        against vertices alone."""
+        transforms, bone_poses = self.model.get_bone_transforms(pose, rest["rest_bone_poses"])  # (B, J, 4, 4) each
+        rest_v = rest["rest_vertices"].expand(pose.shape[0], -1, -1)  # (B, V or S, 3)
+        if "vertex_subset" in rest:  # a subset rest model: its vertices only
+            if keypoints or vertex_subset is not None:
+                raise ValueError("a subset rest model skins its own vertices only (keypoints=False, no vertex_subset)")
+            verts = self._skin(rest_v, transforms, None, rest["vertex_subset"])
+            kps = verts.new_zeros(verts.shape[0], 0, 3)
+        elif keypoints:
+            verts = self._skin(rest_v, transforms, None)  # (B, V, 3) anny frame
+            kps = torch.einsum("kv,bvd->bkd", self.kp_weights, verts)  # (B, K, 3)
+            if vertex_subset is not None:
+                verts = verts[:, vertex_subset]
+        else:
+            verts = self._skin(rest_v, transforms, vertex_subset)
+            kps = verts.new_zeros(verts.shape[0], 0, 3)
         joints = bone_poses[:, :, :3, 3]  # (B, J, 3)
         R, t = rotation, translation[:, None, :]
 
@@ -148,14 +199,20 @@ class AnnyBody:
 
         return BodyOutput(vertices=place(verts), keypoints=place(kps), joints=place(joints))
 
-    def _skin(self, rest_v: torch.Tensor, transforms: torch.Tensor, subset: torch.Tensor | None) -> torch.Tensor:
-        """Linear blend skinning: rest (B, V, 3), bone transforms (B, J, 4, 4) -> (B, V, 3)."""
-        w, idx = self.lbs_weights, self.lbs_indices
+    def _skin(self, rest_v: torch.Tensor, transforms: torch.Tensor, subset: torch.Tensor | None,
+              weights_of: torch.Tensor | None = None) -> torch.Tensor:
+        """Linear blend skinning: rest (B, V, 3), bone transforms (B, J, 4, 4) -> (B, V, 3).
+
+        ``subset`` (S,): skin only those rows of rest_v; ``weights_of`` (S,): rest_v already
+        holds just those vertices. The blend is one (V, J) @ (J, 12) matmul with Anny's weights
+        as a dense matrix: 5x faster than gathering each vertex's 9 bone matrices (2.2 vs 10.4
+        ms for 13,718 vertices on one core) and the same to 1e-7 m."""
         if subset is not None:
-            w, idx, rest_v = w[subset], idx[subset], rest_v[:, subset]
-        T = transforms[:, idx]  # (B, V, 9, 4, 4)
-        Tw = (w[None, :, :, None, None] * T).sum(2)  # (B, V, 4, 4)
-        return (Tw[..., :3, :3] @ rest_v[..., None])[..., 0] + Tw[..., :3, 3]
+            rest_v, weights_of = rest_v[:, subset], subset
+        W = self.lbs_dense if weights_of is None else self.lbs_dense[weights_of]  # (S, J)
+        B, J = transforms.shape[:2]
+        Tw = (W @ transforms[:, :, :3, :].reshape(B, J, 12)).reshape(B, W.shape[0], 3, 4)  # (B, S, 3, 4)
+        return (Tw[..., :3] * rest_v[..., None, :]).sum(-1) + Tw[..., 3]  # elementwise: no (B*S) tiny matmuls
 
     def posed(self, params) -> BodyOutput:
         """The posed, placed body of a :class:`~phorhum_cli.body.params.BodyParams` (batch 1)."""

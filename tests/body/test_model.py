@@ -26,6 +26,29 @@ def test_skinning_matches_anny(body):
     assert float((ref - ours).abs().max()) < 1e-5
 
 
+def test_subset_rest_model_matches_the_full_body(body):
+    """The fit's fast path (rest blend and skinning of a vertex subset only) gives the same
+    vertices as the full forward, to 1e-6 m, and the same gradient of a loss on them."""
+    rv = {"upperarm01.L": [-0.3, 0.4, 0.1], "lowerleg01.R": [0.6, 0.0, 0.0]}
+    P = body.pose_matrices(rv)
+    R, t = torch.eye(3)[None], torch.tensor([[0.1, -0.2, 2.5]])
+    subset = torch.tensor([5, 17, 400, 2048, 9000, 13000])
+    grads = []
+    for fast in (False, True):
+        ph = body.phenotype_tensor({"gender": 0.3, "muscle": 0.7, "weight": 0.6, "height": 0.4}).requires_grad_(True)
+        if fast:
+            v = body.pose_rest(body.rest(ph, subset), P, R, t, keypoints=False).vertices
+        else:
+            v = body.forward(ph, P, R, t).vertices[:, subset]
+        (v ** 2).sum().backward()
+        grads.append((v.detach(), ph.grad.clone()))
+    assert grads[1][0].shape == (1, 6, 3)
+    assert float((grads[0][0] - grads[1][0]).abs().max()) < 1e-6
+    assert float((grads[0][1] - grads[1][1]).abs().max()) < 1e-4 * float(grads[0][1].abs().max())
+    with pytest.raises(ValueError):
+        body.pose_rest(body.rest(ph.detach(), subset), P, R, t)  # a subset model has no keypoints
+
+
 def test_placement_and_keypoints(body):
     """x_cam = R x_anny + t; a person facing the camera has the left shoulder on the image's right,
     the head above the feet (y down), 23 keypoints."""
