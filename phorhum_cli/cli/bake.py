@@ -6,13 +6,15 @@ from typing import Optional
 
 import typer
 
+from ..texture.bake import MAX_FACES
+
 
 def bake(
     source: Path = typer.Argument(..., help="A result directory of `phorhum reconstruct`, or a vertex-coloured mesh (.glb/.obj/.ply)."),
     out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output directory (default: the result directory itself, or the mesh's folder)."),
     size: int = typer.Option(2048, "--size", help="Texture side in texels (power of two)."),
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network to query albedo with (default: the one in result.json)."),
-    max_faces: int = typer.Option(40000, "--max-faces", help="Decimate meshes above this many faces before unwrapping."),
+    max_faces: int = typer.Option(MAX_FACES, "--max-faces", help="Decimate meshes above this many faces before unwrapping (xatlas's time grows faster than the face count)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     albedo: Optional[str] = typer.Option(None, "--albedo", help="photo (de-lit photo on the seen side) or network (the albedo field alone); default: what the reconstruction chose (result.json)."),
 ) -> None:

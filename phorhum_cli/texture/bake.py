@@ -273,6 +273,19 @@ def resolve_model(record: dict, checkpoint, device, model):
     return load_model(ck, device)
 
 
+def photo_query_size(pa, size: int) -> int:
+    """Texel query grid for a photo albedo: the power of two (512 ... ``size``) whose square holds
+    at least 16 texels per pixel of the person in the photo (the matte's area, else the photo's).
+
+    About half the atlas is the seen side, so that is >= 8 queries per photo pixel; more
+    samples only interpolate the same pixels. The README photo (36k person pixels in a 548²
+    crop) is baked from 1024² queries (560k) instead of 2048² (2.2 M)."""
+    wm = getattr(pa, "weight_map", None)
+    pixels = float((wm > 0).sum()) if wm is not None else float(pa.photo.shape[0] * pa.photo.shape[1])
+    q = 1 << int(np.ceil(np.log2(max(np.sqrt(16.0 * max(pixels, 1.0)), 1.0))))
+    return int(min(size, max(QUERY_SIZE, q)))
+
+
 def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", progress: ProgressFn | None = None,
                     model=None, checkpoint: str | Path | None = None,
                     max_faces: int = MAX_FACES, albedo: str | None = None) -> dict[str, Path]:
@@ -280,7 +293,8 @@ def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", prog
 
     ``albedo`` ``network``: re-encodes ``input.png`` with ``model`` (or the checkpoint named in
     result.json) and queries the albedo field per texel. ``photo``: the de-lit photo
-    (:mod:`.photo_albedo`, from ``photo.png``) sampled per texel at the full atlas size, the
+    (:mod:`.photo_albedo`, from ``photo.png``) sampled on a grid fine enough for the photo
+    (:func:`photo_query_size`), the
     colour-matched network albedo where the camera did not see. None: what result.json's
     ``albedo`` says (``network`` for results older than the photo albedo). Writes
     mesh_textured.{glb,obj,mtl,png} and mesh_textured_atlas.npz in the same Y-up frame as
@@ -299,7 +313,7 @@ def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", prog
     query_size = QUERY_SIZE
     if albedo == "photo":
         fn = photo_albedo_of_result(result_dir, surf)
-        query_size = size  # the photo has detail at every texel
+        query_size = photo_query_size(fn, size)
         model = None
     else:
         model = resolve_model(record, checkpoint, device, model)

@@ -79,6 +79,11 @@ class PhotoAlbedoConfig:
     """Only vertices seen with at least this weight measure the colour gain."""
     gain_limit: float = 8.0
     """Colour gains are clamped to [1 / gain_limit, gain_limit]."""
+    gain_anchors: int = 6000
+    """The gains are averaged at about this many vertices spread over the surface and
+    interpolated to the rest from the 4 nearest (0: at every vertex). A 256-neighbour mean is
+    smooth: on the README photo's 46k-vertex mesh the vertex albedo moves by 0.39 / 4.2 / 15
+    levels of 255 (mean / 99th percentile / max) and the gains take 1.5 s instead of 5.1 s."""
     ceiling_percentile: float = 99.0
     """Albedo cannot exceed 1, so I / s above 1 over a region means the estimated shading is too
     dark: it is scaled up until this percentile of the regional (``match_neighbours`` seen
@@ -95,6 +100,8 @@ class PhotoAlbedoConfig:
             raise ConfigError("depth_tolerance must be > 0, edge_band and matte_erode >= 0")
         if not 50.0 <= self.ceiling_percentile:
             raise ConfigError(f"ceiling_percentile {self.ceiling_percentile} must be >= 50 (100 or more: off)")
+        if self.gain_anchors < 0:
+            raise ConfigError(f"gain_anchors {self.gain_anchors} must be >= 0 (0: every vertex)")
         if self.match_neighbours < 1 or self.gain_limit < 1.0:
             raise ConfigError(f"match_neighbours ({self.match_neighbours}) must be >= 1 and "
                               f"gain_limit ({self.gain_limit}) >= 1")
@@ -320,13 +327,20 @@ class PhotoAlbedo:
         rho = np.log(delit[conf] + eps) - np.log(self.network_albedo[conf] + eps)  # (C, 3)
         k = min(cfg.match_neighbours, len(conf))
         tree, wc = cKDTree(self.vertices[conf]), w[conf]
-        g = np.empty((V, 3), np.float32)
+        stride = max(1, V // cfg.gain_anchors) if cfg.gain_anchors else 1
+        anchors = self.vertices[::stride]
+        g = np.empty((len(anchors), 3), np.float32)
         step = max(1, 2_000_000 // k)  # bounded memory: (step, k) neighbours at a time
-        for i in range(0, V, step):
-            _, nb = tree.query(self.vertices[i:i + step], k=k, workers=1)
+        for i in range(0, len(anchors), step):
+            _, nb = tree.query(anchors[i:i + step], k=k, workers=1)
             nb = nb.reshape(-1, k)  # (n, k)
             wt = wc[nb]  # (n, k)
             g[i:i + step] = np.einsum("vk,vkc->vc", wt, rho[nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
+        if stride > 1:  # log-gains of the 4 nearest anchors, inverse-distance weighted
+            dist, nb = cKDTree(anchors).query(self.vertices, k=min(4, len(anchors)), workers=1)
+            dist, nb = dist.reshape(V, -1), nb.reshape(V, -1)
+            iw = 1.0 / np.maximum(dist, 1e-5)
+            g = np.einsum("vk,vkc->vc", iw / iw.sum(1, keepdims=True), g[nb]).astype(np.float32)
         lim = np.log(cfg.gain_limit)
         return np.exp(np.clip(g, -lim, lim)).astype(np.float32)
 

@@ -106,6 +106,33 @@ def test_sphere_front_is_de_lit_and_a_dark_suit_stays_dark_behind():
     assert (pa.vertex_weight[back] == 0).all()
 
 
+def test_gains_at_anchor_vertices_match_the_gains_at_every_vertex():
+    """A half-dark sphere (the network sees it grey): gains averaged at ~300 anchor vertices and
+    interpolated give the same albedo as gains at all 2,562 vertices, within 2/255 on average."""
+    photo, cov = render_photo(lambda p: np.where(p[:, :1] > 0, 0.8, 0.15).repeat(3, 1))
+    v, f, n = sphere()
+    net = np.full((len(v), 3), 0.5, np.float32)
+    full = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(gain_anchors=0))
+    fast = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(gain_anchors=300))
+    d = np.abs(full.vertex_albedo() - fast.vertex_albedo())
+    assert float(d.mean()) < 2 / 255 and float(np.abs(full.gain - 1).max()) > 0.3  # the gains do vary
+
+
+def test_photo_query_grid_follows_the_photo_resolution():
+    """16 texels per person pixel, as a power of two within [512, atlas size]."""
+    from types import SimpleNamespace
+
+    from phorhum_cli.texture.bake import photo_query_size
+
+    def pa(pixels):
+        return SimpleNamespace(weight_map=np.arange(4096 * 4096).reshape(4096, 4096) < pixels)
+
+    assert photo_query_size(pa(36_405), 2048) == 1024  # sqrt(16 * 36k) = 763
+    assert photo_query_size(pa(1_000), 2048) == 512
+    assert photo_query_size(pa(600_000), 2048) == 2048  # capped by the atlas
+    assert photo_query_size(pa(600_000), 4096) == 4096
+
+
 def test_photo_detail_is_kept_per_query_point():
     """A stripe print finer than the mesh: queried at points between vertices it comes back
     (the photo is sampled per point, not interpolated from vertices)."""
