@@ -160,8 +160,16 @@ def transfer_weights(vertices: np.ndarray, faces: np.ndarray, body_vertices: np.
         log.info("skin transfer: %d of %d vertices matched, %d inpainted, %d kept their raw weights",
                  len(kn), len(v), int(ok.sum()), int((~ok).sum()))
     W = np.clip(W, 0, None)
-    for _ in range(cfg.smooth_iterations):
-        W = (1 - cfg.smooth_step) * W + cfg.smooth_step * (A @ W).astype(np.float32)
+    if cfg.smooth_iterations:
+        # only the bones that weigh anything, in float32 (A is float64): 2.5 s -> ~0.6 s for
+        # 30 rounds on a 46k-vertex mesh; the result is the same to float32 rounding
+        cols = np.flatnonzero(W.any(0))
+        A32 = A.astype(np.float32)
+        Wc = np.ascontiguousarray(W[:, cols])
+        for _ in range(cfg.smooth_iterations):
+            Wc = (1 - cfg.smooth_step) * Wc + cfg.smooth_step * (A32 @ Wc)
+        W = np.zeros_like(W)
+        W[:, cols] = Wc
     W /= np.maximum(W.sum(1, keepdims=True), 1e-12)
     return Transfer(weights=W.astype(np.float32), matched=matched, distance=dist)
 
