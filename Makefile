@@ -42,8 +42,21 @@ $(SYSTEM_STAMP):
 	  $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends chromium chromium-driver; }
 	touch $@
 
-test: $(STAMP) $(SYSTEM_STAMP)
-	$(BIN)/python -m pytest -q tests
+# The Khronos glTF validator (npm: gltf-validator) for tests/cli/test_rig_animate.py, installed
+# into the venv folder; Debian's nodejs and npm when the machine has no npm.
+GLTF_VALIDATOR_VERSION := 2.0.0-dev.3.10
+NODE_STAMP := $(VENV)/node/.gltf-validator-$(GLTF_VALIDATOR_VERSION)
+$(NODE_STAMP):
+	@mkdir -p $(VENV)/node
+	command -v npm >/dev/null || { \
+	  SUDO=$$(test "$$(id -u)" -eq 0 || echo sudo); \
+	  $$SUDO apt-get update && \
+	  $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends nodejs npm; }
+	npm install --silent --no-audit --no-fund --prefix $(VENV)/node gltf-validator@$(GLTF_VALIDATOR_VERSION)
+	touch $@
+
+test: $(STAMP) $(SYSTEM_STAMP) $(NODE_STAMP)
+	NODE_PATH=$(CURDIR)/$(VENV)/node/node_modules $(BIN)/python -m pytest -q tests
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/reconstruct.py

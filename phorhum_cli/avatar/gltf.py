@@ -162,7 +162,9 @@ def glb_bytes(mesh: SkinnedMesh, skel: Skeleton, clips: list[Clip] = (), name: s
         attrs["TEXCOORD_0"] = buf.accessor(uv, "VEC2", FLOAT, ARRAY_BUFFER)
     elif mesh.colors is not None:
         attrs["COLOR_0"] = buf.accessor(np.clip(mesh.colors, 0, 1), "VEC3", FLOAT, ARRAY_BUFFER)
-    attrs["JOINTS_0"] = buf.accessor(mesh.joints, "VEC4", UNSIGNED_SHORT, ARRAY_BUFFER)
+    # glTF: joint slots with zero weight hold joint 0 (the Khronos validator warns otherwise)
+    joints = np.where(np.asarray(mesh.weights) > 0, np.asarray(mesh.joints), 0)
+    attrs["JOINTS_0"] = buf.accessor(joints, "VEC4", UNSIGNED_SHORT, ARRAY_BUFFER)
     w = np.asarray(mesh.weights, np.float32)
     attrs["WEIGHTS_0"] = buf.accessor(w / w.sum(1, keepdims=True), "VEC4", FLOAT, ARRAY_BUFFER)
     indices = buf.accessor(f.reshape(-1), "SCALAR", UNSIGNED_INT, ELEMENT_ARRAY_BUFFER, minmax=True)

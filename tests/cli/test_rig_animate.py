@@ -89,6 +89,28 @@ def test_animate_writes_pose_clip_and_strip(result, tmp_path):
 
     g = pygltflib.GLTF2().load(str(out / "animation.glb"))
     assert len(g.animations) == 1 and len(g.animations[0].channels) > 10
+    # the Khronos glTF validator finds nothing to complain about in the skinned files
+    reports = khronos_validate(d / "avatar.glb", out / "animation.glb", out / "posed.glb")
+    for rep in reports:
+        assert rep["errors"] == 0, rep
+    assert all(rep["warnings"] == 0 and rep["infos"] == 0 for rep in reports[:2]), reports[:2]
+
+
+def khronos_validate(*files):
+    """Reports of the Khronos glTF-Validator (npm gltf-validator, installed by `make test` into
+    .venv/node) for GLB files: one dict per file (errors, warnings, infos, hints, messages)."""
+    import shutil
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    modules = [p for p in [*os.environ.get("NODE_PATH", "").split(os.pathsep), str(root / ".venv/node/node_modules")]
+               if p and (Path(p) / "gltf-validator").is_dir()]
+    if shutil.which("node") is None or not modules:
+        pytest.skip("the glTF validator is installed by `make test` (node + npm gltf-validator in .venv/node)")
+    r = subprocess.run(["node", str(root / "tests/tools/gltf_validate.js"), *map(str, files)], capture_output=True,
+                       text=True, env={**os.environ, "NODE_PATH": modules[0]}, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return [json.loads(line) for line in r.stdout.splitlines() if line.strip()]
 
 
 @pytest.mark.parametrize("case", ["not_result", "no_body", "bad_pose", "bad_bone", "exists"])
