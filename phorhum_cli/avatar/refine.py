@@ -36,6 +36,9 @@ class RefineConfig:
     """Weight of the squared distance (rad^2) of each bone's rotation from the photo fit's."""
     samples: int = 4000
     """Mesh vertices sampled per correspondence set."""
+    body_samples: int = 4000
+    """Body vertices the distance is measured at (0: all 13,718): the loss skins only these; the
+    body's normals for matching come from a full no-grad pose at each renewal."""
 
     def __post_init__(self) -> None:
         if self.steps < 0 or self.rematch_every < 1 or self.samples < 10:
@@ -75,15 +78,19 @@ def refine_pose(body, params, vertices: np.ndarray, faces: np.ndarray, scale: fl
     opt = torch.optim.Adam([rv], lr=cfg.lr)
     with torch.no_grad():
         rest = body.rest(ph)  # shape is fixed here: Anny's blendshapes once, not per step
+    n_body = body.n_vertices
+    sub = (torch.from_numpy(np.sort(rng.choice(n_body, cfg.body_samples, replace=False)))
+           if 0 < cfg.body_samples < n_body else None)
 
-    def verts() -> torch.Tensor:
+    def verts(subset: bool = True) -> torch.Tensor:
         P = torch.eye(4).repeat(1, len(body.bone_labels), 1, 1).clone()  # (1, J, 4, 4)
         P[:, ids, :3, :3] = roma.rotvec_to_rotmat(rv)[None]
-        return body.pose_rest(rest, P, R, t, keypoints=False).vertices[0] * scale  # (B, 3)
+        return body.pose_rest(rest, P, R, t, vertex_subset=sub if subset else None,
+                              keypoints=False).vertices[0] * scale  # (S or B, 3)
 
     def dist() -> float:
         with torch.no_grad():
-            bv = verts().numpy()
+            bv = verts(subset=False).numpy()
         return float(cKDTree(bv).query(mv)[0].mean())
 
     before = dist()
@@ -91,8 +98,11 @@ def refine_pose(body, params, vertices: np.ndarray, faces: np.ndarray, scale: fl
     for step in range(cfg.steps):
         v = verts()
         if pairs is None or step % cfg.rematch_every == 0:
-            bv = v.detach().numpy().astype(np.float64)
-            bn = vertex_normals(bv, body.faces)
+            with torch.no_grad():
+                full = verts(subset=False).numpy().astype(np.float64)
+            bn = vertex_normals(full, body.faces)
+            bv = full if sub is None else full[sub.numpy()]
+            bn = bn if sub is None else bn[sub.numpy()]
             feat = np.concatenate([bv, 0.05 * bn], 1)
             d_mb, j_mb = cKDTree(feat).query(np.concatenate([mv, 0.05 * mn], 1))  # mesh -> body
             d_bm, j_bm = mesh_tree.query(feat)  # body -> mesh
