@@ -6,9 +6,8 @@ from phorhum_cli.io.checkpoints import BODY_FREE_WEIGHTS, BODY_WEIGHTS, DEFAULT_
 pytestmark = pytest.mark.slow
 
 # Chosen from `phorhum evaluate` on the held-out test split (README): on this subject the shipped
-# body-prior weights (small-body-c step 1,700) score Ch 0.60 / IoU 0.75 / NC 0.87 with the body
-# fitted to its picture (small-body-a step 2,300 before them: 0.95 / 0.72 / 0.85), the body-free
-# weights Ch 2.44 / IoU 0.65 / NC 0.80,
+# body-prior weights (small-body-a step 2,300) score Ch 0.95 / IoU 0.72 / NC 0.85 with the body
+# fitted to its picture, the previous shipped (body-free) weights Ch 2.44 / IoU 0.65 / NC 0.80,
 # and the untrained `small` model (its ellipsoid prior alone) 0.42 / 0.73, see the last test.
 IOU_MIN = 0.56
 NC_MIN = 0.75
@@ -65,3 +64,27 @@ def test_shipped_body_model_beats_the_previous_weights():
     old, _ = evaluate_example(load_model(BODY_FREE_WEIGHTS), ex, settings)
     assert new["body_fallback"] == 0  # the body was fitted, not skipped
     assert new["ch"] < old["ch"] and new["iou"] > old["iou"] and new["nc"] > old["nc"], (new, old)
+
+
+def leg_ends(mesh_path) -> tuple[float, float]:
+    """Height (m) of the lowest vertex of the left and the right leg of an upright result mesh
+    (Y-up, standing on y = 0, x = 0 between the feet)."""
+    import trimesh
+
+    v = trimesh.load(mesh_path, force="mesh").vertices
+    low = v[:, 1] < 0.5
+    return float(v[low & (v[:, 0] < -0.05), 1].min()), float(v[low & (v[:, 0] > 0.05), 1].min())
+
+
+def test_shipped_weights_keep_both_feet_of_the_real_photo(tmp_path):
+    """On the real photo examples/pifu_ryota.png both legs reach the floor (lowest vertex of each
+    within 5 cm of it). small-body-c (step 1,700: better on the generated test split) ended the
+    left leg 18 cm above the floor and was not shipped for it (this can fail)."""
+    from pathlib import Path
+
+    from phorhum_cli.pipeline import reconstruct
+
+    photo = Path(__file__).resolve().parents[1] / "examples" / "pifu_ryota.png"
+    rec = reconstruct(photo, tmp_path, resolution=128)
+    left, right = leg_ends(Path(rec["out_dir"]) / "mesh_albedo.glb")
+    assert left < 0.05 and right < 0.05, (left, right)
