@@ -6,8 +6,9 @@ from phorhum_cli.io.checkpoints import BODY_FREE_WEIGHTS, BODY_WEIGHTS, DEFAULT_
 pytestmark = pytest.mark.slow
 
 # Chosen from `phorhum evaluate` on the held-out test split (README): on this subject the shipped
-# body-prior weights (small-body-a step 2,300) score Ch 0.95 / IoU 0.72 / NC 0.85 with the body
-# fitted to its picture, the previous shipped (body-free) weights Ch 2.44 / IoU 0.65 / NC 0.80,
+# body-prior weights (small-body-c step 500) score Ch 0.79 / IoU 0.75 / NC 0.87 with the body
+# fitted to its picture (small-body-a 2,300 before them: 0.95 / 0.72 / 0.85), the body-free
+# weights Ch 2.44 / IoU 0.65 / NC 0.80,
 # and the untrained `small` model (its ellipsoid prior alone) 0.42 / 0.73, see the last test.
 IOU_MIN = 0.56
 NC_MIN = 0.75
@@ -79,7 +80,7 @@ def leg_ends(mesh_path) -> tuple[float, float]:
 def test_shipped_weights_keep_both_feet_of_the_real_photo(tmp_path):
     """On the real photo examples/pifu_ryota.png both legs reach the floor (lowest vertex of each
     within 5 cm of it). small-body-c (step 1,700: better on the generated test split) ended the
-    left leg 18 cm above the floor and was not shipped for it (this can fail)."""
+    left leg 18 cm above the floor and was not shipped for it; step 500 is (this can fail)."""
     from pathlib import Path
 
     from phorhum_cli.pipeline import reconstruct
