@@ -149,9 +149,7 @@ class Kinematics:
         m = body.model
         ph = body.phenotype_tensor(phenotype)  # (1, 6)
         with torch.no_grad():
-            inputs = m.get_tensor_inputs(None, {k: ph[:, i] for i, k in enumerate(PHENOTYPES)}, None, None)
-            coeffs = m._get_phenotype_blendshape_coefficients(*inputs[1:])  # (1, N)
-            self.rest = m.get_rest_model(coeffs)
+            self.rest = body.rest(ph)
         self.phenotype = [float(phenotype.get(k, 0.5)) for k in PHENOTYPES]
         self.names: list[str] = list(body.bone_labels)
         self.parents = np.asarray([int(p) for p in m.bone_parents])
