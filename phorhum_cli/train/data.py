@@ -115,7 +115,8 @@ class SynthTrainDataset(Dataset):
                 continue
             try:
                 raw = self._load(i)
-                item = self._draw(raw, np.random.default_rng([self.cfg.seed, step, i]))
+                item = self._draw(raw, np.random.default_rng([self.cfg.seed, step, i]),
+                                  np.random.default_rng([self.cfg.seed, step, i, 1]))
             except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, IndexError) as exc:
                 self._bad.add(i)
                 log.warning("skipping corrupt example %s: %s", self.paths[i], exc)
@@ -125,7 +126,10 @@ class SynthTrainDataset(Dataset):
             return item
         raise DatasetError(f"no readable example in {self.folder}; regenerate the dataset")
 
-    def _draw(self, z: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, torch.Tensor]:
+    def _draw(self, z: dict[str, np.ndarray], rng: np.random.Generator,
+              aug_rng: np.random.Generator | None = None) -> dict[str, torch.Tensor]:
+        """``aug_rng`` draws the input augmentation, apart from ``rng`` so that the
+        supervision samples are the same with and without it."""
         cfg = self.cfg
         f32 = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))  # noqa: E731
         img = z["image"]
@@ -133,7 +137,9 @@ class SynthTrainDataset(Dataset):
         if img.ndim != 3 or img.shape[2] != 3 or img.shape[1] != R:
             raise ValueError(f"image has shape {img.shape}, expected (R, R, 3)")
         out: dict[str, torch.Tensor] = {}
-        if self.matte:  # the network's input convention (ModelConfig.input_matte): white background
+        if cfg.augment > 0 and aug_rng is not None and aug_rng.random() < cfg.augment:
+            img = augment_input(img, z["mask"], aug_rng, matte=self.matte)
+        elif self.matte:  # the network's input convention (ModelConfig.input_matte): white background
             img = matte_image(img, z["mask"])
         out["image"] = f32(_resize_area(img, self.image_size)).permute(2, 0, 1) / 255.0
 
@@ -278,6 +284,51 @@ def depth_scale(meta) -> float:
 def matte_image(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(H, W, 3) uint8 with the background (mask == 0) made white."""
     return np.where(mask.astype(bool)[..., None], image, np.uint8(255))
+
+
+def augment_input(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
+                  matte: bool = True) -> np.ndarray:
+    """Degrade a rendered network input the way a real photo differs from it.
+
+    image (R, R, 3) uint8, mask (R, R) -> (R, R, 3) uint8. Renders are sharp, noise-free and
+    matted with the exact mask; a photo goes through a lens, a sensor and JPEG, and is matted
+    with MediaPipe's soft, imperfect mask (detect.crop blends ``image * a + white * (1 - a)``).
+    Each degradation is drawn independently: the matte edge moved by -2..2 pixels of a 512
+    render and feathered (sigma 0-1.5 px), Gaussian blur (sigma 0-1.2 px), sensor noise
+    (sigma 0-4 levels), JPEG quality 35-95, per-channel gain 0.92-1.08 and gamma 0.9-1.1.
+    The matte stays a matte (white outside), so the network's input convention holds.
+    """
+    import cv2
+
+    R = image.shape[0]
+    px = R / 512.0  # the amounts above are for a 512-pixel render
+    img = image.astype(np.float32)
+    if rng.random() < 0.7:
+        sigma = float(rng.uniform(0.3, 1.2)) * px
+        img = cv2.GaussianBlur(img, (0, 0), sigma)
+    if rng.random() < 0.6:
+        gain = rng.uniform(0.92, 1.08, 3).astype(np.float32)
+        gamma = float(rng.uniform(0.9, 1.1))
+        img = 255.0 * np.clip(img / 255.0 * gain, 0, 1) ** gamma
+    if rng.random() < 0.5:
+        img = img + rng.normal(0.0, float(rng.uniform(0.5, 4.0)), img.shape).astype(np.float32)
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    if rng.random() < 0.5:
+        ok, buf = cv2.imencode(".jpg", img[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(35, 96))])
+        if ok:
+            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1]
+    if not matte:
+        return np.ascontiguousarray(img)
+    a = mask.astype(np.uint8)
+    shift = int(round(float(rng.uniform(-2.0, 2.0)) * px))
+    if shift:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * abs(shift) + 1, 2 * abs(shift) + 1))
+        a = cv2.dilate(a, k) if shift > 0 else cv2.erode(a, k)
+    a = a.astype(np.float32)
+    if rng.random() < 0.7:
+        a = cv2.GaussianBlur(a, (0, 0), float(rng.uniform(0.3, 1.5)) * px)
+    a = np.clip(a, 0, 1)[..., None]
+    return (img * a + 255.0 * (1 - a)).astype(np.uint8)
 
 
 def load_val_example(folder: Path, image_size: int, matte: bool = False) -> dict[str, np.ndarray] | None:
