@@ -52,10 +52,13 @@ _BONE_PRIOR = {"spine03": 8.0, "spine01": 8.0, "neck01": 4.0, "head": 2.0, "foot
 class FitConfig:
     """How the body is fitted."""
 
-    steps: tuple[int, int, int] = (25, 60, 35)
+    steps: tuple[int, int, int] = (15, 40, 25)
     """Adam iterations of the three stages (placement; pose + shape; + silhouette). On 20
-    generated people (benchmarks/fit.py's set, every 3rd) (40, 100, 60) gave PA-MPJPE 57.2 mm and
-    Procrustes IoU 0.559, these 120 iterations 57.1 mm and 0.559 in 60 % of the time."""
+    generated people (benchmarks/fit.py's set, every 3rd) PA-MPJPE / Procrustes IoU were
+    57.2 mm / 0.559 for (40, 100, 60), 57.0 / 0.557 for (25, 60, 35), 56.1 / 0.564 for
+    (20, 50, 30), 54.4 / 0.568 for these 80 iterations and 54.3 / 0.569 for (10, 30, 20): the
+    landmarks are noisier than what the priors allow, so stopping early costs nothing there. On
+    the real photo pifu_ryota the keypoint residual is 4.3 / 4.4 / 4.8 px for 120 / 80 / 60."""
     lr: float = 0.03
     """Adam learning rate (rotation vectors in radians, translation in metres, phenotype logits)."""
     age: float = 0.6
@@ -228,9 +231,11 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
 
         return roma.rotvec_to_rotmat(rot_delta) @ R0  # (B, 3, 3)
 
+    fixed_rest: list = [None]  # the rest shape while the phenotype is not optimised (stage 0)
+
     def run(t: torch.Tensor):
         """-> keypoints (B, K, 3), silhouette vertices (B, n, 3), camera frame."""
-        rest = body.rest(phenotype(), subset)  # the read vertices only
+        rest = fixed_rest[0] if fixed_rest[0] is not None else body.rest(phenotype(), subset)  # read vertices only
         v = body.pose_rest(rest, pose_params(), rotation(), t, keypoints=False).vertices  # (B, S', 3)
         kps = torch.einsum("ks,bsd->bkd", Wsub, v)  # (B, K, 3)
         return kps, v[:, sil_idx]
@@ -311,9 +316,33 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
               ([rot_delta, trans, bones, phen_logit], cfg.steps[2] if dist is not None else 0)]
     total_steps = sum(n for _, n in stages)
     done = 0
+    hyp_info: list[dict] = []
+    chosen = 0  # index into hyps of the hypothesis that is kept
     for si, (ps, n) in enumerate(stages):
         if n == 0:
             continue
+        if si == 0:
+            with torch.no_grad():
+                fixed_rest[0] = body.rest(phenotype(), subset)
+        else:
+            fixed_rest[0] = None
+        if si == 2 and B > 1:
+            # Decide the hypothesis before the silhouette stage, with the silhouette scored: the
+            # fit the landmarks and the mask explain better goes on alone (the silhouette stage
+            # refines, it does not turn a body around; on benchmarks/fit.py's every-3rd set the
+            # facing was right as often as when both ran to the end, in 60 % of the stage's time).
+            with torch.no_grad():
+                e = energies(2)
+                tot = sum(e.values())  # (B,)
+            chosen = int(torch.argmin(tot))
+            hyp_info = [{"labels_swapped": bool(i == 1), "total": round(float(tot[i]), 5),
+                         **{k: round(float(v[i]), 5) for k, v in e.items()}} for i in range(B)]
+            keep = slice(chosen, chosen + 1)
+            B = 1
+            uv, vis, world, w3, R0, fixed_age = (x[keep] for x in (uv, vis, world, w3, R0, fixed_age))
+            phen_logit, bones, rot_delta, trans = (x.detach()[keep].clone().requires_grad_(True)
+                                                   for x in (phen_logit, bones, rot_delta, trans))
+            ps = [rot_delta, trans, bones, phen_logit]
         opt = torch.optim.Adam(ps, lr=cfg.lr if si else 2 * cfg.lr)
         for _ in range(n):
             opt.zero_grad()
@@ -330,7 +359,11 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
         tot = sum(e.values())  # (B,)
         kps, _ = run(trans)
         r = ((camera.project(kps) - uv).norm(dim=-1) * px)  # (B, K) crop pixels
-    best = int(torch.argmin(tot))
+    best = int(torch.argmin(tot))  # among the hypotheses still running
+    if len(hyps) == B:  # no decision was taken before the silhouette stage
+        chosen = best
+        hyp_info = [{"labels_swapped": bool(i == 1), "total": round(float(tot[i]), 5),
+                     **{k: round(float(v[i]), 5) for k, v in e.items()}} for i in range(B)]
     R = rotation()[best].detach().double().cpu().numpy()
     facing_dir = R @ np.array([0.0, -1.0, 0.0])  # Anny faces -Y; camera looks down +z
     facing = "camera" if facing_dir[2] < 0 else "away"
@@ -344,8 +377,6 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     residuals = {KEYPOINTS[k]: round(float(rb[k]), 2) for k in range(len(KEYPOINTS)) if vb[k] > 0.5}
     mean_r = float(np.mean(list(residuals.values()))) if residuals else float("inf")
     converged = bool(mean_r <= cfg.converged_px * scale512)
-    hyp_info = [{"labels_swapped": bool(i == 1), "total": round(float(tot[i]), 5),
-                 **{k: round(float(v[i]), 5) for k, v in e.items()}} for i in range(B)]
     return FitResult(params=params, energies={**{k: float(v[best]) for k, v in e.items()}, "total": float(tot[best])},
                      residuals_px=residuals, mean_residual_px=mean_r, converged=converged, facing=facing,
-                     labels_swapped=bool(best == 1), hypotheses=hyp_info, seconds=time.perf_counter() - t_start)
+                     labels_swapped=bool(chosen == 1), hypotheses=hyp_info, seconds=time.perf_counter() - t_start)

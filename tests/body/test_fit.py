@@ -40,7 +40,9 @@ def _landmarks(body, true: BodyParams, swap: bool = False) -> Landmarks:
 def test_recovers_known_pose(body):
     """Keypoints of a known body: joints come back within 25 mm after Procrustes, reprojection < 2 px."""
     true = BodyParams(PHEN, POSE, _yaw(0.3), np.array([0.05, 0.1, 2.8]))
-    res = fit_body(body, _landmarks(body, true), None, FitConfig())
+    # exact landmarks reward more iterations than MediaPipe's noisy ones, where the default
+    # stops early (FitConfig.steps): the energy's optimum is what this test checks
+    res = fit_body(body, _landmarks(body, true), None, FitConfig(steps=(25, 60, 35)))
     kt, kf = body.keypoints(true), body.keypoints(res.params)
     assert pa_mpjpe(kf, kt) < 0.025
     assert res.mean_residual_px < 2.0 and res.converged
@@ -91,5 +93,8 @@ def test_real_photo_front_view_keeps_the_legs_straight(body):
         rv = fit_photo(img, "pifu_ryota", cfg=cfg).fit.params.bone_rotvecs
         return [math.degrees(np.linalg.norm(rv[b])) for b in ("lowerleg01.L", "lowerleg01.R")]
 
-    with_prior, without = knees(FitConfig()), knees(replace(FitConfig(), w_knee=0.0))
+    assert max(knees(FitConfig())) < 27.0  # the default (80 iterations: 21 / 19 deg)
+    # the prior's own effect shows when the fit runs long enough to squat without it
+    long = FitConfig(steps=(25, 60, 35))
+    with_prior, without = knees(long), knees(replace(long, w_knee=0.0))
     assert max(with_prior) < 27.0 and max(without) > max(with_prior) + 5.0, (with_prior, without)
