@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshError
+from .cut import CutConfig, body_part_labels, cut_fused_arms, part_bones, part_seams, separate_weights
 from .pose import Kinematics
 from .refine import RefineConfig, refine_pose
 from .skin import SkinConfig, Transfer, dense_weights, top_influences, transfer_weights, weld
@@ -68,6 +69,10 @@ class Avatar:
     """PNG bytes of the albedo atlas, or None."""
     transfer: Transfer | None = None
     stats: dict = field(default_factory=dict)
+    source: np.ndarray | None = None
+    """(V,) int64: the input mesh's vertex each avatar vertex copies (avatar.cut)."""
+    cap: np.ndarray | None = None
+    """(V,) int64: the cap (avatar.cut) a vertex belongs to, -1 for the input's surface."""
 
     @property
     def bone_names(self) -> list[str]:
@@ -99,9 +104,11 @@ def similarity(rotation: np.ndarray, translation: np.ndarray, scale: float, offs
 
 
 def rig_mesh(vertices: np.ndarray, faces: np.ndarray, body, params, scale: float, offset: np.ndarray,
-             cfg: SkinConfig = SkinConfig()) -> Avatar:
+             cfg: SkinConfig = SkinConfig(), cut: CutConfig = CutConfig()) -> Avatar:
     """Rig a Y-up mesh (V, 3) / (F, 3) that overlays the body ``params`` placed by ``scale`` and
-    ``offset`` (see the module docstring): transfer weights, keep four per vertex."""
+    ``offset`` (see the module docstring): cut arms fused to the body off it (avatar.cut),
+    transfer weights, keep four per vertex. The avatar's vertices are the input's, then the
+    cut's duplicates and caps (``Avatar.source`` maps them to the input's)."""
     t0 = time.perf_counter()
     kin = Kinematics(body, params.phenotype)
     M = similarity(params.rotation, params.translation, scale, offset)
@@ -111,15 +118,26 @@ def rig_mesh(vertices: np.ndarray, faces: np.ndarray, body, params, scale: float
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     inv, n = weld(v)
+    labels = body_labels = None
+    source, cap_mask, cut_stats = np.arange(len(v)), np.full(len(v), -1, np.int64), {}
+    if cut.enabled:
+        body_labels = body_part_labels(kin.names, kin.parents, bw)
+        c = cut_fused_arms(v, f, inv, n, bv, body.faces, body_labels, float(scale), cut)
+        v, f, inv, n = c.vertices, c.faces, c.welded, len(c.welded_vertices)
+        labels, source, cap_mask, cut_stats = c.welded_labels, c.source, c.cap, c.stats
     wv = np.zeros((n, 3))
     wv[inv] = v
-    tr = transfer_weights(wv, inv[f], bv, body.faces, bw, cfg)
+    tr = transfer_weights(wv, inv[f], bv, body.faces, bw, cfg, labels=labels, body_labels=body_labels)
+    if cut.enabled:
+        tr.weights = separate_weights(tr.weights, wv, labels, part_bones(kin.names, kin.parents),
+                                      part_seams(bv, body.faces, body_labels), float(scale), cut)
     idx, w = top_influences(tr.weights, cfg.influences)
     secs = time.perf_counter() - t0
     stats = {"vertices": int(len(v)), "welded_vertices": n, "matched_fraction": float(tr.matched[inv].mean()),
-             "median_body_distance_m": float(np.median(tr.distance)), "rig_seconds": round(secs, 3)}
+             "median_body_distance_m": float(np.median(tr.distance)), "rig_seconds": round(secs, 3),
+             **({"cut": cut_stats} if cut_stats else {})}
     log.info("rig: %s", stats)
-    return Avatar(vertices=v, faces=f, joints=idx[inv], weights=w[inv], kinematics=kin,
+    return Avatar(vertices=v, faces=f, joints=idx[inv], weights=w[inv], kinematics=kin, source=source, cap=cap_mask,
                   photo_pose={k: list(x) for k, x in params.bone_rotvecs.items()}, photo_world=W[0],
                   placement=M, scale=float(scale), ground_gap=float(bv[:, 1].min() - v[:, 1].min()),
                   transfer=tr, stats=stats)
@@ -171,7 +189,7 @@ def repose(avatar: Avatar, poses: list[dict], body, placements: list[np.ndarray]
 
 
 def rig_result(result_dir: str | Path, body=None, cfg: SkinConfig = SkinConfig(), textured: bool | None = None,
-               refine: RefineConfig = RefineConfig()) -> Avatar:
+               refine: RefineConfig = RefineConfig(), cut: CutConfig = CutConfig()) -> Avatar:
     """Rig a reconstruction folder: its textured atlas mesh (``--texture`` results; ``textured``
     None picks it when present) or its vertex-coloured surface, with the weights of its
     body.json, the body's pose first refitted to the surface (``refine``). MeshError if the
@@ -204,12 +222,17 @@ def rig_result(result_dir: str | Path, body=None, cfg: SkinConfig = SkinConfig()
         v_cam, faces, uv = surf["vertices"].astype(np.float64), surf["faces"].astype(np.int64), None
     body = get_body() if body is None else body
     params, refined = refine_pose(body, params, v_cam, faces, float(scale), refine)
-    av = rig_mesh(v_cam @ FLIP + offset, faces, body, params, float(scale), offset, cfg)
+    av = rig_mesh(v_cam @ FLIP + offset, faces, body, params, float(scale), offset, cfg, cut)
     av.stats.update(refined)
+    src = av.source
     if use_tex:
+        uv = uv[src]
+        for k in np.unique(av.cap[av.cap >= 0]):  # a cap has no atlas place: one texel of its rim
+            sel = np.flatnonzero(av.cap == k)
+            uv[sel] = uv[sel[-1]]  # its centre's (one rim vertex's) texel: a flat inner side
         av.uv, av.texture_png = uv, png.read_bytes()
     else:
-        av.colors = np.clip(surf["albedo"], 0, 1) if "albedo" in surf else None
+        av.colors = np.clip(surf["albedo"], 0, 1)[src] if "albedo" in surf else None
     av.stats["mesh"] = "mesh_textured_atlas.npz" if use_tex else "surface.npz"
     return av
 

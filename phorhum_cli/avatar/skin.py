@@ -109,11 +109,14 @@ def adjacency(faces: np.ndarray, n: int):
 
 
 def transfer_weights(vertices: np.ndarray, faces: np.ndarray, body_vertices: np.ndarray,
-                     body_faces: np.ndarray, body_weights: np.ndarray, cfg: SkinConfig = SkinConfig()) -> Transfer:
+                     body_faces: np.ndarray, body_weights: np.ndarray, cfg: SkinConfig = SkinConfig(),
+                     labels: np.ndarray | None = None, body_labels: np.ndarray | None = None) -> Transfer:
     """Weights for a surface from a body in the same frame and pose.
 
     vertices (V, 3), faces (F, 3): the surface (welded: shared vertices along seams);
     body_vertices (B, 3), body_faces (G, 3), body_weights (B, J) dense -> Transfer.
+    ``labels`` (V,) and ``body_labels`` (B,): each vertex searches only the body vertices of
+    its own label (the two sides of a cut, avatar.cut, take weights from their own parts).
     """
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
@@ -128,8 +131,17 @@ def transfer_weights(vertices: np.ndarray, faces: np.ndarray, body_vertices: np.
     # nearest body vertex in position and normal: the inside of a wide sleeve is nearer the
     # torso's flank than the arm, but faces the other way
     lam = cfg.normal_weight
-    tree = cKDTree(np.concatenate([bv, lam * bn], 1))
-    _, near = tree.query(np.concatenate([v, lam * n], 1), k=1)
+    bq, q = np.concatenate([bv, lam * bn], 1), np.concatenate([v, lam * n], 1)
+    if labels is None or body_labels is None:
+        _, near = cKDTree(bq).query(q, k=1)
+    else:
+        near = np.zeros(len(v), np.int64)
+        labels, body_labels = np.asarray(labels), np.asarray(body_labels)
+        for g in np.unique(labels):
+            sel, bsel = np.flatnonzero(labels == g), np.flatnonzero(body_labels == g)
+            if not len(bsel):
+                bsel = np.arange(len(bv))
+            near[sel] = bsel[cKDTree(bq[bsel]).query(q[sel], k=1)[1]]
     W = np.asarray(body_weights, np.float32)[near].copy()  # (V, J)
     dist = np.linalg.norm(bv[near] - v, axis=1)
     dot = (n * bn[near]).sum(1)

@@ -1,0 +1,360 @@
+"""Cut the surface where an arm is fused to the body, and close both sides.
+
+A reconstruction from one photo fuses what touches in the photo: a hoodie's sleeves that lie
+against its sides from the armpit to the hip become one surface with the torso. Skinned as it
+is, raising the arms stretches that surface into a web under each arm, whatever the weights.
+
+The cut follows the fitted body: every surface vertex takes the part (left arm, right arm, the
+rest) of the body vertex nearest to it in position and normal (the same search as the weight
+transfer); faces take their vertices' majority, and stray islands join their surroundings.
+Where an arm face meets a face of another part more than ``keep_radius`` from that arm's
+shoulder joint, the surface is cut: the vertices along the cut are duplicated, one copy per
+side, so the two sides no longer share an edge and each takes weights from its own body part.
+Near the shoulder the surface stays whole, so the weights still blend there. The hole each side
+leaves is closed by a fan around its centre; in the photo pose both caps lie inside the fused
+volume, where no one sees them, and they come out with the arm as its inner side and with the
+torso as its flank.
+
+Vertices are only ever duplicated (same position, same UV), so the photo pose is the
+reconstruction exactly; the caps are the only new surface.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+ARM_ROOTS: tuple[str, ...] = ("upperarm01.L", "upperarm01.R")
+"""Bones whose descendants form the parts that can be cut off the rest (label i + 1)."""
+
+
+@dataclass(frozen=True)
+class CutConfig:
+    """Whether and where fused arms are cut."""
+
+    enabled: bool = True
+    keep_radius: float = 0.04
+    """Within this distance (m of the real body) of the fitted body's own seam between an arm
+    and the rest (the ring around the shoulder and through the armpit where Anny's arm weights
+    fall below one half) the surface is never cut: shoulder and armpit stay joined and stretch
+    like skin. A fused sleeve's crease elsewhere is cut up to there."""
+    normal_weight: float = 0.05
+    """Metres one unit of normal difference counts as in the part search (SkinConfig's)."""
+    rigid_ramp: float = 0.05
+    """Beyond ``keep_radius`` of that seam each part's weights fade out the other parts' bones
+    over this distance (m): smoothed weights would drag a cut arm's inner side (its cap) back
+    toward the torso like a web."""
+
+    def __post_init__(self) -> None:
+        if not self.keep_radius > 0:
+            raise ValueError(f"keep_radius must be > 0, got {self.keep_radius}")
+
+
+@dataclass
+class Cut:
+    """A surface after the cut. ``V``: its vertices (UV seams kept apart), ``U``: welded."""
+
+    vertices: np.ndarray
+    """(V, 3) float64."""
+    faces: np.ndarray
+    """(F, 3) int64; the caps are the last ``stats['cap_faces']`` faces."""
+    source: np.ndarray
+    """(V,) int64: the input vertex each vertex copies (a cap centre: one of its rim's)."""
+    cap: np.ndarray
+    """(V,) int64: the cap a vertex belongs to (its rim copies, then its centre), -1 for the
+    input's surface (caps have no place in the input's UV atlas)."""
+    welded: np.ndarray
+    """(V,) int64: welded index; the two sides of a cut are different welded vertices."""
+    welded_vertices: np.ndarray
+    """(U, 3) float64."""
+    welded_labels: np.ndarray
+    """(U,) int64: body part of each welded vertex (0 the rest, i + 1 ARM_ROOTS[i])."""
+    stats: dict = field(default_factory=dict)
+
+
+def body_part_labels(names: list[str], parents, body_weights: np.ndarray) -> np.ndarray:
+    """(B,) int64: 0, or i + 1 where the bones below ARM_ROOTS[i] carry over half a body
+    vertex's weight. ``body_weights`` (B, J) dense."""
+    lab = np.zeros(len(body_weights), np.int64)
+    for g, bones in enumerate(part_bones(names, parents)[1:], start=1):
+        lab[body_weights[:, bones].sum(1) > 0.5] = g
+    return lab
+
+
+def _face_labels(vl: np.ndarray, wf: np.ndarray) -> np.ndarray:
+    """Majority label of each face's three vertices (the first vertex's on a three-way tie)."""
+    a, b, c = vl[wf[:, 0]], vl[wf[:, 1]], vl[wf[:, 2]]
+    return np.where((a == b) | (a == c), a, np.where(b == c, b, a))
+
+
+def _edges(wf: np.ndarray):
+    """Undirected edges of the face corners: (edge id per (face, corner) (F, 3), edge vertex
+    pairs (E, 2), faces per edge (E,))."""
+    e = np.stack([wf, np.roll(wf, -1, axis=1)], -1).reshape(-1, 2)  # corner k -> k+1
+    key = np.sort(e, axis=1)
+    uniq, inv, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return inv.reshape(-1, 3), uniq, count
+
+
+def _edge_faces(eid: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The manifold edges (ids (M,)) and their two faces (M, 2)."""
+    F = len(eid)
+    order = np.argsort(eid.ravel(), kind="stable")
+    face_of = np.repeat(np.arange(F), 3)[order]
+    e_sorted = eid.ravel()[order]
+    man = np.flatnonzero(count == 2)
+    start = np.searchsorted(e_sorted, man)
+    return man, np.stack([face_of[start], face_of[start + 1]], 1)
+
+
+def _clean_islands(fl: np.ndarray, eid: np.ndarray, count: np.ndarray, n_labels: int) -> np.ndarray:
+    """Each arm label keeps its largest connected patch; other patches join the part around them."""
+    import scipy.sparse as sp
+
+    F = len(fl)
+    _, pairs = _edge_faces(eid, count)
+    fl = fl.copy()
+    for _ in range(2):  # arms first, then the rest's islands (which may border either arm)
+        same = fl[pairs[:, 0]] == fl[pairs[:, 1]]
+        p = pairs[same]
+        G = sp.coo_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(F, F))
+        _, comp = sp.csgraph.connected_components(G, directed=False)
+        for g in range(n_labels):
+            idx = np.flatnonzero(fl == g)
+            if not len(idx):
+                continue
+            sizes = np.bincount(comp[idx])
+            big = int(np.argmax(sizes))
+            stray = idx[comp[idx] != big]
+            if not len(stray):
+                continue
+            if g > 0:
+                fl[stray] = 0
+            else:  # a patch of the rest on an arm belongs to that arm
+                is_stray = np.zeros(F, bool)
+                is_stray[stray] = True
+                border = pairs[is_stray[pairs[:, 0]] ^ is_stray[pairs[:, 1]]]
+                other = np.where(is_stray[border[:, 0]], fl[border[:, 1]], fl[border[:, 0]])
+                comp_of = np.where(is_stray[border[:, 0]], comp[border[:, 0]], comp[border[:, 1]])
+                for c in np.unique(comp[stray]):
+                    nb = other[comp_of == c]
+                    nb = nb[nb > 0]
+                    if len(nb):
+                        fl[stray[comp[stray] == c]] = np.bincount(nb).argmax()
+    return fl
+
+
+def _loops(wf: np.ndarray) -> list[list[int]]:
+    """Boundary loops of a triangle mesh, each in the direction its faces traverse it."""
+    e = np.stack([wf, np.roll(wf, -1, axis=1)], -1).reshape(-1, 2)
+    fwd = set(map(tuple, e.tolist()))
+    nxt: dict[int, list[int]] = {}
+    for a, b in e.tolist():
+        if (b, a) not in fwd:
+            nxt.setdefault(a, []).append(b)
+    loops = []
+    while nxt:
+        a0 = next(iter(nxt))
+        loop, a = [a0], a0
+        while True:
+            bs = nxt.get(a)
+            if not bs:
+                break
+            b = bs.pop()
+            if not bs:
+                del nxt[a]
+            if b == a0:
+                break
+            loop.append(b)
+            a = b
+            if len(loop) > len(e):
+                break
+        if len(loop) >= 3:
+            loops.append(loop)
+    return loops
+
+
+def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, n_welded: int,
+                   body_vertices: np.ndarray, body_faces: np.ndarray, body_labels: np.ndarray,
+                   scale: float = 1.0, cfg: CutConfig = CutConfig()) -> Cut:
+    """Cut the surface (V0, 3) / (F0, 3) (``welded`` (V0,) -> [0, n_welded)) where an arm is
+    fused to another part. Body vertices (B, 3), faces, labels (B,) (``body_part_labels``) in the
+    same frame and pose; ``scale`` the frame's metres per real metre (the depth normalisation)."""
+    from scipy.spatial import cKDTree
+
+    from .skin import vertex_normals
+
+    v0 = np.asarray(vertices, np.float64)
+    f0 = np.asarray(faces, np.int64)
+    inv = np.asarray(welded, np.int64)
+    wv = np.zeros((n_welded, 3))
+    wv[inv] = v0
+    wf = inv[f0]
+    n_labels = len(ARM_ROOTS) + 1
+
+    lam = cfg.normal_weight * scale
+    bn = vertex_normals(body_vertices, body_faces)
+    tree = cKDTree(np.concatenate([body_vertices, lam * bn], 1))
+    _, near = tree.query(np.concatenate([wv, lam * vertex_normals(wv, wf)], 1), k=1)
+    vl = np.asarray(body_labels, np.int64)[near]
+    fl = _face_labels(vl, wf)
+    eid, edges, count = _edges(wf)
+    fl = _clean_islands(fl, eid, count, n_labels)
+
+    # label-boundary edges and the cut ones among them
+    E = len(edges)
+    man, pairs = _edge_faces(eid, count)
+    lab_a = np.full(E, -1)
+    lab_b = np.full(E, -1)
+    lab_a[man], lab_b[man] = fl[pairs[:, 0]], fl[pairs[:, 1]]
+    boundary = (lab_a >= 0) & (lab_b >= 0) & (lab_a != lab_b)
+    mid = wv[edges].mean(1)
+    far = np.ones(E, bool)
+    for g, ring in enumerate(part_seams(body_vertices, body_faces, body_labels), start=1):
+        touches = boundary & ((lab_a == g) | (lab_b == g))
+        if len(ring) and touches.any():
+            d = cKDTree(ring).query(mid[touches], k=1)[0]
+            far[touches] = d > cfg.keep_radius * scale
+    cut_edge = boundary & far
+    per_v_boundary = np.bincount(edges[boundary].ravel(), minlength=n_welded)
+    per_v_cut = np.bincount(edges[cut_edge].ravel(), minlength=n_welded)
+    split = (per_v_cut > 0) & (per_v_cut == per_v_boundary)  # ends of a cut stay shared
+
+    # duplicate the split vertices for every side but the lowest label around them
+    F0 = len(f0)
+    corner_w = wf.ravel()
+    corner_lab = np.repeat(fl, 3)
+    home = np.full(n_welded, n_labels)
+    np.minimum.at(home, corner_w, corner_lab)
+    moved = split[corner_w] & (corner_lab != home[corner_w])
+    wkey = corner_w[moved] * n_labels + corner_lab[moved]
+    wu, wnew = np.unique(wkey, return_inverse=True)
+    new_wf = corner_w.copy()
+    new_wf[moved] = n_welded + wnew
+    okey = f0.ravel()[moved] * n_labels + corner_lab[moved]
+    ou, onew = np.unique(okey, return_inverse=True)
+    new_f = f0.ravel().copy()
+    new_f[moved] = len(v0) + onew
+    src = np.concatenate([np.arange(len(v0)), ou // n_labels])
+    welded2 = np.concatenate([inv, np.zeros(len(ou), np.int64)])
+    welded2[len(v0) + onew] = n_welded + wnew
+    wv2 = np.concatenate([wv, wv[wu // n_labels]])
+    wl2 = np.concatenate([vl, wu % n_labels])
+    wl2[:n_welded][split] = home[split]
+    side = np.full(len(wv2), -1)  # -1: shared by both sides (not split)
+    side[:n_welded][split] = home[split]
+    side[n_welded:] = wu % n_labels
+    new_wf = new_wf.reshape(-1, 3)
+    new_f = new_f.reshape(-1, 3)
+
+    # close each side's rim: runs of one side between shared vertices, or a whole loop
+    any_unwelded = np.zeros(len(wv2), np.int64)
+    any_unwelded[welded2] = np.arange(len(welded2))
+    cap_v, cap_src, cap_w, cap_f, cap_lab = [], [], [], [], []
+    n_v, n_w = len(src), len(wv2)
+    for loop in (_loops(new_wf) if cut_edge.any() else []):
+        s = side[loop]
+        if (s < 0).all():
+            continue  # a hole the input already had, not one the cut made
+        shared = np.flatnonzero(s < 0)
+        if len(shared) == 0:
+            polys = [loop]
+        else:
+            r = np.roll(np.asarray(loop), -int(shared[0]))
+            sr = side[r]
+            polys, cur = [], [int(r[0])]
+            for w, sw in zip(r[1:].tolist() + [int(r[0])], sr[1:].tolist() + [-1]):
+                cur.append(w)
+                if sw < 0:
+                    polys.append(cur)
+                    cur = [w]
+        for poly in polys:
+            if len(poly) < 3 or (side[poly] < 0).all():
+                continue
+            poly = poly[:-1] if poly[0] == poly[-1] else poly
+            if len(poly) < 3:
+                continue
+            lab = int(np.max(side[poly]))
+            k = len(poly)
+            centre_w = n_w
+            n_w += 1
+            cap_w.append(wv2[poly].mean(0, keepdims=True))
+            cap_lab.append(lab)
+            ids = np.arange(n_v, n_v + k + 1)  # rim copies, then the centre
+            n_v += k + 1
+            cap_src.append(np.append(src[any_unwelded[poly]], src[any_unwelded[poly[0]]]))
+            cap_v.append(np.append(np.asarray(poly), centre_w))
+            nxt = np.roll(np.arange(k), -1)
+            cap_f.append(np.stack([ids[nxt], ids[np.arange(k)], np.full(k, ids[k])], 1))
+    n_cap_faces = int(sum(len(c) for c in cap_f))
+    if cap_f:
+        src = np.concatenate([src] + cap_src)
+        welded2 = np.concatenate([welded2] + cap_v)
+        wv2 = np.concatenate([wv2] + cap_w)
+        wl2 = np.concatenate([wl2, np.asarray(cap_lab, np.int64)])
+        new_f = np.concatenate([new_f] + cap_f)
+    cap = np.full(len(src), -1, np.int64)
+    if cap_src:
+        cap[len(src) - sum(len(c) for c in cap_src):] = np.repeat(np.arange(len(cap_src)), [len(c) for c in cap_src])
+    stats = {"cut_edges": int(cut_edge.sum()), "split_vertices": int(split.sum()), "caps": len(cap_f),
+             "cap_faces": n_cap_faces, "arm_faces": [int((fl == g).sum()) for g in range(1, n_labels)]}
+    return Cut(vertices=wv2[welded2], faces=new_f, source=src, cap=cap, welded=welded2,
+               welded_vertices=wv2, welded_labels=wl2, stats=stats)
+
+
+def part_bones(names: list[str], parents) -> list[np.ndarray]:
+    """Bone indices of each part: [the rest, ARM_ROOTS[0]'s subtree, ...]."""
+    J = len(names)
+    subs = []
+    for root in ARM_ROOTS:
+        sub = {names.index(root)}
+        grew = True
+        while grew:
+            grew = False
+            for j, p in enumerate(parents):
+                if p in sub and j not in sub:
+                    sub.add(j)
+                    grew = True
+        subs.append(np.array(sorted(sub)))
+    rest = np.setdiff1d(np.arange(J), np.concatenate(subs))
+    return [rest] + subs
+
+
+def part_seams(body_vertices: np.ndarray, body_faces: np.ndarray, body_labels: np.ndarray) -> list[np.ndarray]:
+    """Per arm part, the body's points (n, 3) on its seam with the other parts: vertices of
+    that part with a neighbour of another (the ring around the shoulder)."""
+    f = np.asarray(body_faces)
+    lab = np.asarray(body_labels)
+    out = []
+    for g in range(1, len(ARM_ROOTS) + 1):
+        lf = lab[f] == g
+        mixed = lf.any(1) & ~lf.all(1)
+        ids = np.unique(f[mixed][lf[mixed]])
+        out.append(np.asarray(body_vertices)[ids])
+    return out
+
+
+def separate_weights(weights: np.ndarray, vertices: np.ndarray, labels: np.ndarray, parts: list[np.ndarray],
+                     seams: list[np.ndarray], scale: float = 1.0, cfg: CutConfig = CutConfig()) -> np.ndarray:
+    """Dense weights (U, J) of a cut surface's welded vertices (U, 3) with part ``labels`` (U,):
+    beyond ``keep_radius`` (+ ``rigid_ramp``) of the body's arm seams (``part_seams``) a vertex
+    keeps only its own part's bones (rows renormalised). Near the seams nothing changes."""
+    from scipy.spatial import cKDTree
+
+    W = np.array(weights, np.float32, copy=True)
+    d_sh = np.stack([cKDTree(r).query(vertices, k=1)[0] if len(r) else np.full(len(vertices), np.inf)
+                     for r in seams], 1)  # (U, arms)
+    for g, bones in enumerate(parts):
+        sel = np.flatnonzero(labels == g)
+        if not len(sel):
+            continue
+        d = d_sh[sel, g - 1] if g > 0 else d_sh[sel].min(1)
+        t = np.clip((d - cfg.keep_radius * scale) / max(cfg.rigid_ramp * scale, 1e-9), 0, 1).astype(np.float32)
+        other = np.ones(W.shape[1], bool)
+        other[bones] = False
+        Ws = W[sel]
+        own = Ws[:, ~other].sum(1)
+        fade = np.where(own > 1e-3, t, 0)  # a vertex with nothing of its own part keeps its weights
+        Ws[:, other] *= (1 - fade)[:, None]
+        W[sel] = Ws / np.maximum(Ws.sum(1, keepdims=True), 1e-12)
+    return W

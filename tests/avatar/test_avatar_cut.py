@@ -1,0 +1,67 @@
+"""Cutting arms fused to the body: a body whose hanging arms are fused to its sides (its own
+surface grown 2 cm, as a reconstruction fuses a hoodie's sleeves) re-posed to a T-pose."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from phorhum_cli.avatar.cut import CutConfig
+from phorhum_cli.avatar.pose import NAMED_POSES, arms
+from phorhum_cli.avatar.rig import FLIP, repose, rig_mesh, skinning_matrices
+from phorhum_cli.body.model import ANNY_TO_CAMERA, get_body
+from phorhum_cli.body.params import BodyParams
+
+HANGING = BodyParams(phenotype={"weight": 0.6}, bone_rotvecs=arms(-0.55), rotation=ANNY_TO_CAMERA,
+                     translation=np.array([0.0, 0.0, 2.8]))
+
+
+@pytest.fixture(scope="module")
+def fused():
+    """(body, Y-up vertices, faces) of the hanging-arm body's 2 cm offset surface (1 cm grid)."""
+    from skimage.measure import marching_cubes
+
+    from phorhum_cli.body.field import BodySDF
+
+    body = get_body("cpu")
+    bv = body.mesh(HANGING) @ FLIP
+    sdf = BodySDF(bv, body.faces, np.zeros_like(bv), max_dist=0.3)
+    h, lo = 0.01, bv.min(0) - 0.05
+    axes = [np.arange(lo[i], bv.max(0)[i] + 0.05, h) for i in range(3)]
+    G = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    d = sdf.distance(G).reshape([len(a) for a in axes]) - 0.02
+    v, f, _, _ = marching_cubes(d, 0.0, spacing=(h, h, h))
+    return body, v + lo, f[:, ::-1].astype(np.int64).copy()
+
+
+def _stretched(av, V, factor=3.0) -> int:
+    """Faces of the input surface (caps left out) with an edge ``factor`` x its photo length."""
+    F = av.faces[(av.cap[av.faces] < 0).all(1)]
+    e0 = np.linalg.norm(av.vertices[F] - av.vertices[np.roll(F, 1, 1)], axis=2)
+    e1 = np.linalg.norm(V[F] - V[np.roll(F, 1, 1)], axis=2)
+    return int(((e1 / np.maximum(e0, 1e-4)) > factor).any(1).sum())
+
+
+def test_cut_frees_fused_arms(fused):
+    body, v, f = fused
+    plain = rig_mesh(v, f, body, HANGING, 1.0, np.zeros(3), cut=CutConfig(enabled=False))
+    cut = rig_mesh(v, f, body, HANGING, 1.0, np.zeros(3))
+    st = cut.stats["cut"]
+    assert st["cut_edges"] > 100 and st["caps"] >= 4, st  # both sides of both arms closed
+    # the photo pose is the input exactly: copies only, bind pose = identity per bone
+    keep = cut.cap < 0
+    assert np.abs(cut.vertices[keep] - v[cut.source[keep]]).max() == 0.0
+    assert np.abs(skinning_matrices(cut, cut.photo_world, cut.placement) - np.eye(4)).max() < 1e-9
+    (vp,), _, _ = repose(plain, [NAMED_POSES["t-pose"]], body)
+    (vc,), _, _ = repose(cut, [NAMED_POSES["t-pose"]], body)
+    n_plain, n_cut = _stretched(plain, vp), _stretched(cut, vc)
+    # measured (57k faces): 8,586 faces stretched over 3x without the cut, 210 with it
+    # (a-pose 3,779 / 70, arms-up 10,237 / 358)
+    assert n_cut * 10 < n_plain, (n_plain, n_cut)
+
+
+def test_free_arms_are_not_cut(fused):
+    """The body's own surface (arms apart from the sides in its A-pose): nothing to cut."""
+    body, _, _ = fused
+    params = BodyParams(phenotype={}, bone_rotvecs={}, rotation=ANNY_TO_CAMERA, translation=np.array([0.0, 0.0, 2.8]))
+    av = rig_mesh(body.mesh(params) @ FLIP, body.faces, body, params, 1.0, np.zeros(3))
+    assert av.stats["cut"]["cut_edges"] == 0 and len(av.vertices) == body.n_vertices
