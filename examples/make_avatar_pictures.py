@@ -1,6 +1,7 @@
 """README pictures of avatars: a real photo's reconstruction re-posed to the A-pose and a
-walking step, from the front and the side (examples/pictures/avatar_poses.png), and the strip
-of `phorhum animate` (examples/pictures/avatar_strip.png).
+walking step, from the front and the side (examples/pictures/avatar_poses.png), and the same
+avatar in a T-pose and with raised arms rigged without and with the cut of fused arms
+(examples/pictures/avatar_cut.png).
 
 Run: .venv/bin/phorhum reconstruct examples/pifu_ryota.png -o /tmp/avatar_work --texture
      .venv/bin/python examples/make_avatar_pictures.py /tmp/avatar_work/pifu_ryota
@@ -34,6 +35,17 @@ def main() -> None:
     bottom = [np.full_like(crop, 255)] + [render_view(f, av.faces, colors, "side", 360, ext) for f in frames]
     Image.fromarray(np.concatenate([np.concatenate(top, 1), np.concatenate(bottom, 1)], 0)).save(out / "avatar_poses.png")
     print(out / "avatar_poses.png")
+
+    from phorhum_cli.avatar.cut import CutConfig
+
+    plain = rig_result(result, body, cut=CutConfig(enabled=False))
+    rows = []
+    for a in (plain, av):
+        vs, _, _ = repose(a, [NAMED_POSES["t-pose"], NAMED_POSES["arms-up"]], body)
+        c = a.vertex_colors()
+        rows.append(np.concatenate([render_view(v, a.faces, c, view, 300) for v in vs for view in ("front", "side")], 1))
+    Image.fromarray(np.concatenate(rows, 0)).save(out / "avatar_cut.png")
+    print(out / "avatar_cut.png")
 
 
 if __name__ == "__main__":

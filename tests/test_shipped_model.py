@@ -69,18 +69,22 @@ def test_shipped_body_model_beats_the_previous_weights():
 
 def leg_ends(mesh_path) -> tuple[float, float]:
     """Height (m) of the lowest vertex of the left and the right leg of an upright result mesh
-    (Y-up, standing on y = 0, x = 0 between the feet)."""
+    (Y-up, standing on y = 0, x = 0 between the feet), on its largest connected piece: a foot
+    that came out as a separate blob under a leg that ends above it is not attached."""
     import trimesh
 
-    v = trimesh.load(mesh_path, force="mesh").vertices
+    pieces = trimesh.load(mesh_path, force="mesh").split(only_watertight=False)
+    v = max(pieces, key=lambda m: len(m.faces)).vertices
     low = v[:, 1] < 0.5
     return float(v[low & (v[:, 0] < -0.05), 1].min()), float(v[low & (v[:, 0] > 0.05), 1].min())
 
 
 def test_shipped_weights_keep_both_feet_of_the_real_photo(tmp_path):
-    """On the real photo examples/pifu_ryota.png both legs reach the floor (lowest vertex of each
-    within 5 cm of it). small-body-c (step 1,700: better on the generated test split) ended the
-    left leg 18 cm above the floor and was not shipped for it; step 500 is (this can fail)."""
+    """On the real photo examples/pifu_ryota.png both legs of the mesh's largest piece reach the
+    floor (lowest vertex of each within 5 cm of it). small-body-c (step 1,700: better on the
+    generated test split) ended the left leg 18 cm above the floor; its step 500, shipped for a
+    day, left the left foot as a separate piece under a leg ending 18 cm up (the test then looked
+    at all pieces and passed it); small-body-d 400, shipped now, keeps it attached (this can fail)."""
     from pathlib import Path
 
     from phorhum_cli.pipeline import reconstruct
