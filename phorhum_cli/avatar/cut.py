@@ -92,8 +92,9 @@ def _edges(wf: np.ndarray):
     pairs (E, 2), faces per edge (E,))."""
     e = np.stack([wf, np.roll(wf, -1, axis=1)], -1).reshape(-1, 2)  # corner k -> k+1
     key = np.sort(e, axis=1)
-    uniq, inv, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    return inv.reshape(-1, 3), uniq, count
+    n = int(key.max()) + 1
+    uk, inv, count = np.unique(key[:, 0] * n + key[:, 1], return_inverse=True, return_counts=True)
+    return inv.reshape(-1, 3), np.stack([uk // n, uk % n], 1), count
 
 
 def _edge_faces(eid: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -147,11 +148,15 @@ def _clean_islands(fl: np.ndarray, eid: np.ndarray, count: np.ndarray, n_labels:
 def _loops(wf: np.ndarray) -> list[list[int]]:
     """Boundary loops of a triangle mesh, each in the direction its faces traverse it."""
     e = np.stack([wf, np.roll(wf, -1, axis=1)], -1).reshape(-1, 2)
-    fwd = set(map(tuple, e.tolist()))
+    # an edge lies on the boundary when no face runs it the other way (vectorised: the Python
+    # walk below then only sees the few boundary edges, not all 3F)
+    n = int(e.max()) + 1 if len(e) else 1
+    fwd = e[:, 0] * n + e[:, 1]
+    rev = e[:, 1] * n + e[:, 0]
+    bnd = e[~np.isin(rev, fwd)]
     nxt: dict[int, list[int]] = {}
-    for a, b in e.tolist():
-        if (b, a) not in fwd:
-            nxt.setdefault(a, []).append(b)
+    for a, b in bnd.tolist():
+        nxt.setdefault(a, []).append(b)
     loops = []
     while nxt:
         a0 = next(iter(nxt))
