@@ -40,6 +40,8 @@ class CutConfig:
     like skin. A fused sleeve's crease elsewhere is cut up to there."""
     normal_weight: float = 0.05
     """Metres one unit of normal difference counts as in the part search (SkinConfig's)."""
+    label_smoothing: int = 3
+    """Rounds of a neighbour majority filter on the vertices' part labels (a smoother cut line)."""
     rigid_ramp: float = 0.05
     """Beyond ``keep_radius`` of that seam each part's weights fade out the other parts' bones
     over this distance (m): smoothed weights would drag a cut arm's inner side (its cap) back
@@ -79,6 +81,24 @@ def body_part_labels(names: list[str], parents, body_weights: np.ndarray) -> np.
     for g, bones in enumerate(part_bones(names, parents)[1:], start=1):
         lab[body_weights[:, bones].sum(1) > 0.5] = g
     return lab
+
+
+def _smooth_labels(vl: np.ndarray, wf: np.ndarray, n: int, n_labels: int, rounds: int) -> np.ndarray:
+    """Majority filter over each vertex and its mesh neighbours, ``rounds`` times: the nearest
+    body part flickers along a crease, which would make the cut line zig-zag."""
+    if rounds <= 0:
+        return vl
+    import scipy.sparse as sp
+
+    i = np.concatenate([wf[:, 0], wf[:, 1], wf[:, 2]])
+    j = np.concatenate([wf[:, 1], wf[:, 2], wf[:, 0]])
+    A = sp.coo_matrix((np.ones(2 * len(i)), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n)).tocsr()
+    A.data[:] = 1.0
+    A = A + sp.eye(n, format="csr")
+    for _ in range(rounds):
+        votes = np.stack([A @ (vl == g).astype(np.float64) for g in range(n_labels)], 1)  # (n, labels)
+        vl = np.argmax(votes + 1e-3 * (np.arange(n_labels) == vl[:, None]), axis=1)  # ties keep the label
+    return vl
 
 
 def _face_labels(vl: np.ndarray, wf: np.ndarray) -> np.ndarray:
@@ -201,7 +221,7 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
     bn = vertex_normals(body_vertices, body_faces)
     tree = cKDTree(np.concatenate([body_vertices, lam * bn], 1))
     _, near = tree.query(np.concatenate([wv, lam * vertex_normals(wv, wf)], 1), k=1)
-    vl = np.asarray(body_labels, np.int64)[near]
+    vl = _smooth_labels(np.asarray(body_labels, np.int64)[near], wf, n_welded, n_labels, cfg.label_smoothing)
     fl = _face_labels(vl, wf)
     eid, edges, count = _edges(wf)
     fl = _clean_islands(fl, eid, count, n_labels)

@@ -54,8 +54,8 @@ def test_cut_frees_fused_arms(fused):
     (vp,), _, _ = repose(plain, [NAMED_POSES["t-pose"]], body)
     (vc,), _, _ = repose(cut, [NAMED_POSES["t-pose"]], body)
     n_plain, n_cut = _stretched(plain, vp), _stretched(cut, vc)
-    # measured (57k faces): 8,586 faces stretched over 3x without the cut, 210 with it
-    # (a-pose 3,779 / 70, arms-up 10,237 / 358)
+    # measured (57k faces): 8,586 faces stretched over 3x without the cut, 189 with it
+    # (a-pose 3,779 / 60, arms-up 10,237 / 344)
     assert n_cut * 10 < n_plain, (n_plain, n_cut)
 
 
