@@ -88,16 +88,14 @@ def _smooth_labels(vl: np.ndarray, wf: np.ndarray, n: int, n_labels: int, rounds
     body part flickers along a crease, which would make the cut line zig-zag."""
     if rounds <= 0:
         return vl
-    import scipy.sparse as sp
+    from .skin import adjacency
 
-    i = np.concatenate([wf[:, 0], wf[:, 1], wf[:, 2]])
-    j = np.concatenate([wf[:, 1], wf[:, 2], wf[:, 0]])
-    A = sp.coo_matrix((np.ones(2 * len(i)), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n)).tocsr()
-    A.data[:] = 1.0
-    A = A + sp.eye(n, format="csr")
+    A, deg = adjacency(wf, n)  # row-normalised: votes are counts / degree, the same argmax
+    self_vote = 1.0 / np.maximum(deg, 1)[:, None]
     for _ in range(rounds):
-        votes = np.stack([A @ (vl == g).astype(np.float64) for g in range(n_labels)], 1)  # (n, labels)
-        vl = np.argmax(votes + 1e-3 * (np.arange(n_labels) == vl[:, None]), axis=1)  # ties keep the label
+        oh = (vl[:, None] == np.arange(n_labels)).astype(np.float64)  # (n, labels)
+        votes = A @ oh + oh * self_vote
+        vl = np.argmax(votes + 1e-3 * self_vote * oh, axis=1)  # ties keep the label
     return vl
 
 

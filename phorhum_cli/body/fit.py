@@ -165,6 +165,12 @@ def _sil_subset(body: AnnyBody, n: int) -> torch.Tensor:
     return torch.arange(0, body.n_vertices, step)
 
 
+def _hypothesis_rows(e: dict[str, torch.Tensor], tot: torch.Tensor) -> list[dict]:
+    """Each hypothesis's energies (B,) as a row of FitResult.hypotheses."""
+    return [{"labels_swapped": bool(i == 1), "total": round(float(tot[i]), 5),
+             **{k: round(float(v[i]), 5) for k, v in e.items()}} for i in range(len(tot))]
+
+
 def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg: FitConfig = FitConfig(),
              progress=None) -> FitResult:
     """Fit Anny to landmarks (and optionally a (S, S) person mask of the same crop)."""
@@ -335,8 +341,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
                 e = energies(2)
                 tot = sum(e.values())  # (B,)
             chosen = int(torch.argmin(tot))
-            hyp_info = [{"labels_swapped": bool(i == 1), "total": round(float(tot[i]), 5),
-                         **{k: round(float(v[i]), 5) for k, v in e.items()}} for i in range(B)]
+            hyp_info = _hypothesis_rows(e, tot)
             keep = slice(chosen, chosen + 1)
             B = 1
             uv, vis, world, w3, R0, fixed_age = (x[keep] for x in (uv, vis, world, w3, R0, fixed_age))
@@ -362,8 +367,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     best = int(torch.argmin(tot))  # among the hypotheses still running
     if len(hyps) == B:  # no decision was taken before the silhouette stage
         chosen = best
-        hyp_info = [{"labels_swapped": bool(i == 1), "total": round(float(tot[i]), 5),
-                     **{k: round(float(v[i]), 5) for k, v in e.items()}} for i in range(B)]
+        hyp_info = _hypothesis_rows(e, tot)
     R = rotation()[best].detach().double().cpu().numpy()
     facing_dir = R @ np.array([0.0, -1.0, 0.0])  # Anny faces -Y; camera looks down +z
     facing = "camera" if facing_dir[2] < 0 else "away"
