@@ -27,12 +27,12 @@ def main() -> None:
     body = get_body()
     av = rig_result(result, body)
     (a_pose, walk), _, _ = repose(av, [NAMED_POSES["a-pose"], NAMED_POSES["walk"]], body)
-    colors = av.vertex_colors()
+    colors, uv, tex = av.vertex_colors(), av.uv, av.texture()
     frames = [av.vertices, a_pose, walk]
     ext = np.max([f.max(0) - f.min(0) for f in frames], 0)
     crop = np.asarray(Image.open(result / "input.png").convert("RGB").resize((360, 360)))
-    top = [crop] + [render_view(f, av.faces, colors, "front", 360, ext) for f in frames]
-    bottom = [np.full_like(crop, 255)] + [render_view(f, av.faces, colors, "side", 360, ext) for f in frames]
+    top = [crop] + [render_view(f, av.faces, colors, "front", 360, ext, uv, tex) for f in frames]
+    bottom = [np.full_like(crop, 255)] + [render_view(f, av.faces, colors, "side", 360, ext, uv, tex) for f in frames]
     Image.fromarray(np.concatenate([np.concatenate(top, 1), np.concatenate(bottom, 1)], 0)).save(out / "avatar_poses.png")
     print(out / "avatar_poses.png")
 
@@ -42,8 +42,9 @@ def main() -> None:
     rows = []
     for a in (plain, av):
         vs, _, _ = repose(a, [NAMED_POSES["t-pose"], NAMED_POSES["arms-up"]], body)
-        c = a.vertex_colors()
-        rows.append(np.concatenate([render_view(v, a.faces, c, view, 300) for v in vs for view in ("front", "side")], 1))
+        c, uv, tex = a.vertex_colors(), a.uv, a.texture()
+        rows.append(np.concatenate([render_view(v, a.faces, c, view, 300, None, uv, tex)
+                                    for v in vs for view in ("front", "side")], 1))
     Image.fromarray(np.concatenate(rows, 0)).save(out / "avatar_cut.png")
     print(out / "avatar_cut.png")
 

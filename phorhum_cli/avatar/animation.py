@@ -177,7 +177,7 @@ def animate_result(result_dir: str | Path, pose: str | Path, out: str | Path, ov
     t2 = time.perf_counter()
     picks = np.unique(np.linspace(0, len(times) - 1, cfg.strip_frames).round().astype(int))
     frames, _, _ = repose(av, [poses[i] for i in picks], body, [placements[i] for i in picks])
-    pic = strip(frames, av.faces, av.vertex_colors(), size=cfg.strip_size)
+    pic = strip(frames, av.faces, av.vertex_colors(), size=cfg.strip_size, uv=av.uv, texture=av.texture())
     t_render = time.perf_counter() - t2
     record = {"format": "phorhum-animate/1", "result": str(result_dir), "pose": name, "pose_source": str(pose),
               "frames": int(len(times)), "duration_s": float(times[-1]), "strip_times_s": [float(times[i]) for i in picks],

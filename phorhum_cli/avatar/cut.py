@@ -11,7 +11,8 @@ Where an arm face meets a face of another part more than ``keep_radius`` from th
 shoulder joint, the surface is cut: the vertices along the cut are duplicated, one copy per
 side, so the two sides no longer share an edge and each takes weights from its own body part.
 Near the shoulder the surface stays whole, so the weights still blend there. The hole each side
-leaves is closed by a fan around its centre; in the photo pose both caps lie inside the fused
+leaves is closed by a membrane (rings of quads toward its centre, placed where their Laplacian
+vanishes); in the photo pose both caps lie inside the fused
 volume, where no one sees them, and they come out with the arm as its inner side and with the
 torso as its flank.
 
@@ -42,6 +43,8 @@ class CutConfig:
     """Metres one unit of normal difference counts as in the part search (SkinConfig's)."""
     label_smoothing: int = 3
     """Rounds of a neighbour majority filter on the vertices' part labels (a smoother cut line)."""
+    cap_rings: int = 4
+    """Rings of quads each cap has at most (avatar.cut.cap_patch; a small rim gets fewer)."""
     rigid_ramp: float = 0.05
     """Beyond ``keep_radius`` of that seam each part's weights fade out the other parts' bones
     over this distance (m): smoothed weights would drag a cut arm's inner side (its cap) back
@@ -63,7 +66,7 @@ class Cut:
     source: np.ndarray
     """(V,) int64: the input vertex each vertex copies (a cap centre: one of its rim's)."""
     cap: np.ndarray
-    """(V,) int64: the cap a vertex belongs to (its rim copies, then its centre), -1 for the
+    """(V,) int64: the cap a vertex belongs to (its rim copies, inner rings, then its centre), -1 for the
     input's surface (caps have no place in the input's UV atlas)."""
     welded: np.ndarray
     """(V,) int64: welded index; the two sides of a cut are different welded vertices."""
@@ -197,6 +200,34 @@ def _loops(wf: np.ndarray) -> list[list[int]]:
     return loops
 
 
+
+def _rim_runs(loop: list[int], side: np.ndarray) -> list[list[int]]:
+    """Split a boundary loop into the rims to close: runs of one side, ending at shared vertices
+    (side -1, kept as both runs' end points) or where the side changes.
+
+    A slit whose two ends were both split has no shared vertex: its loop runs down one side and
+    back up the other, and closing it whole would sew the arm to the torso again (a web)."""
+    lp = np.asarray(loop, np.int64)
+    s = side[lp]
+    shared = np.flatnonzero(s < 0)
+    change = np.flatnonzero(s != np.roll(s, 1))
+    if len(shared) == 0 and len(change) == 0:
+        return [lp.tolist()]
+    r = np.roll(lp, -int(shared[0] if len(shared) else change[0]))
+    polys, cur = [], [int(r[0])]
+    for w in r[1:].tolist() + [int(r[0])]:  # back to the start: it closes the last run
+        sw, cs = int(side[w]), int(side[cur].max())
+        if sw < 0:
+            polys.append(cur + [w])
+            cur = [w]
+        elif cs >= 0 and sw != cs:
+            polys.append(cur)
+            cur = [w]
+        else:
+            cur.append(w)
+    return polys
+
+
 def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, n_welded: int,
                    body_vertices: np.ndarray, body_faces: np.ndarray, body_labels: np.ndarray,
                    scale: float = 1.0, cfg: CutConfig = CutConfig()) -> Cut:
@@ -233,7 +264,8 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
     boundary = (lab_a >= 0) & (lab_b >= 0) & (lab_a != lab_b)
     mid = wv[edges].mean(1)
     far = np.ones(E, bool)
-    for g, ring in enumerate(part_seams(body_vertices, body_faces, body_labels), start=1):
+    seams = part_seams(body_vertices, body_faces, body_labels)
+    for g, ring in enumerate(seams, start=1):
         touches = boundary & ((lab_a == g) | (lab_b == g))
         if len(ring) and touches.any():
             d = cKDTree(ring).query(mid[touches], k=1)[0]
@@ -242,11 +274,23 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
     per_v_boundary = np.bincount(edges[boundary].ravel(), minlength=n_welded)
     per_v_cut = np.bincount(edges[cut_edge].ravel(), minlength=n_welded)
     split = (per_v_cut > 0) & (per_v_cut == per_v_boundary)  # ends of a cut stay shared
+    corner_w = wf.ravel()
+    corner_lab = np.repeat(fl, 3)
+    votes = np.zeros((n_welded, n_labels), np.int64)
+    np.add.at(votes, (corner_w, corner_lab), 1)
+    # a pinch: an arm's faces and the torso's meet at one vertex and share no edge (the two
+    # surfaces touch there); no boundary edge is cut, but the vertex must still come apart
+    pinch = np.flatnonzero(((votes > 0).sum(1) > 1) & (per_v_boundary == 0))
+    if len(pinch):
+        far_v = np.ones(len(pinch), bool)
+        for g, ring in enumerate(seams, start=1):
+            mine = votes[pinch, g] > 0
+            if len(ring) and mine.any():
+                far_v[mine] &= cKDTree(ring).query(wv[pinch[mine]], k=1)[0] > cfg.keep_radius * scale
+        split[pinch[far_v]] = True
 
     # duplicate the split vertices for every side but the lowest label around them
     F0 = len(f0)
-    corner_w = wf.ravel()
-    corner_lab = np.repeat(fl, 3)
     home = np.full(n_welded, n_labels)
     np.minimum.at(home, corner_w, corner_lab)
     moved = split[corner_w] & (corner_lab != home[corner_w])
@@ -263,6 +307,9 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
     welded2[len(v0) + onew] = n_welded + wnew
     wv2 = np.concatenate([wv, wv[wu // n_labels]])
     wl2 = np.concatenate([vl, wu % n_labels])
+    # an unsplit vertex moves with the faces around it: their majority label, not its own
+    # (a lone vertex the label filter left as torso amid arm faces would string the two together)
+    wl2[:n_welded] = np.where(votes.max(1) > 0, votes.argmax(1), vl)
     wl2[:n_welded][split] = home[split]
     side = np.full(len(wv2), -1)  # -1: shared by both sides (not split)
     side[:n_welded][split] = home[split]
@@ -270,7 +317,7 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
     new_wf = new_wf.reshape(-1, 3)
     new_f = new_f.reshape(-1, 3)
 
-    # close each side's rim: runs of one side between shared vertices, or a whole loop
+    # close each side's rim: runs of one side between shared vertices (or side changes)
     any_unwelded = np.zeros(len(wv2), np.int64)
     any_unwelded[welded2] = np.arange(len(welded2))
     cap_v, cap_src, cap_w, cap_f, cap_lab = [], [], [], [], []
@@ -279,18 +326,7 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
         s = side[loop]
         if (s < 0).all():
             continue  # a hole the input already had, not one the cut made
-        shared = np.flatnonzero(s < 0)
-        if len(shared) == 0:
-            polys = [loop]
-        else:
-            r = np.roll(np.asarray(loop), -int(shared[0]))
-            sr = side[r]
-            polys, cur = [], [int(r[0])]
-            for w, sw in zip(r[1:].tolist() + [int(r[0])], sr[1:].tolist() + [-1]):
-                cur.append(w)
-                if sw < 0:
-                    polys.append(cur)
-                    cur = [w]
+        polys = _rim_runs(loop, side)
         for poly in polys:
             if len(poly) < 3 or (side[poly] < 0).all():
                 continue
@@ -299,22 +335,24 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
                 continue
             lab = int(np.max(side[poly]))
             k = len(poly)
-            centre_w = n_w
-            n_w += 1
-            cap_w.append(wv2[poly].mean(0, keepdims=True))
-            cap_lab.append(lab)
-            ids = np.arange(n_v, n_v + k + 1)  # rim copies, then the centre
-            n_v += k + 1
-            cap_src.append(np.append(src[any_unwelded[poly]], src[any_unwelded[poly[0]]]))
-            cap_v.append(np.append(np.asarray(poly), centre_w))
-            nxt = np.roll(np.arange(k), -1)
-            cap_f.append(np.stack([ids[nxt], ids[np.arange(k)], np.full(k, ids[k])], 1))
+            inner, local_f = cap_patch(wv2[poly], cfg.cap_rings)  # (m, 3) ring vertices + centre
+            m = len(inner)
+            new_w = np.arange(n_w, n_w + m)
+            n_w += m
+            cap_w.append(inner)
+            cap_lab.append(np.full(m, lab, np.int64))
+            rim_src = src[any_unwelded[poly]]
+            # ring vertices copy the rim vertex they lie inward of (their colour), the centre the first
+            cap_src.append(np.concatenate([rim_src, np.tile(rim_src, (m - 1) // k), rim_src[:1]]))
+            cap_v.append(np.concatenate([np.asarray(poly), new_w]))
+            cap_f.append(local_f + n_v)
+            n_v += k + m
     n_cap_faces = int(sum(len(c) for c in cap_f))
     if cap_f:
         src = np.concatenate([src] + cap_src)
         welded2 = np.concatenate([welded2] + cap_v)
         wv2 = np.concatenate([wv2] + cap_w)
-        wl2 = np.concatenate([wl2, np.asarray(cap_lab, np.int64)])
+        wl2 = np.concatenate([wl2] + cap_lab)
         new_f = np.concatenate([new_f] + cap_f)
     cap = np.full(len(src), -1, np.int64)
     if cap_src:
@@ -323,6 +361,42 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
              "cap_faces": n_cap_faces, "arm_faces": [int((fl == g).sum()) for g in range(1, n_labels)]}
     return Cut(vertices=wv2[welded2], faces=new_f, source=src, cap=cap, welded=welded2,
                welded_vertices=wv2, welded_labels=wl2, stats=stats)
+
+
+
+def cap_patch(rim: np.ndarray, rings: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """A smooth patch closing a rim (k, 3) (the order its faces run): -> (new vertices (m, 3):
+    ``R - 1`` inner rings of k, then the centre; faces (F, 3) indexing [rim, new vertices]).
+
+    R = min(rings, k // 6) rings of quads shrink the rim toward its centre, and the new vertices
+    are placed where the uniform Laplacian vanishes with the rim fixed (a membrane): a plain fan
+    from the centre leaves slivers and a star of normals that shows once the arm moves away."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    rim = np.asarray(rim, np.float64)
+    k = len(rim)
+    R = int(max(1, min(rings, k // 6)))
+    i = np.arange(k)
+    j = np.roll(i, -1)
+    faces = []
+    for r in range(R - 1):  # quad strip between ring r (outer) and r + 1
+        o, n = r * k, (r + 1) * k
+        faces += [np.stack([o + j, o + i, n + i], 1), np.stack([o + j, n + i, n + j], 1)]
+    c = R * k
+    faces.append(np.stack([(R - 1) * k + j, (R - 1) * k + i, np.full(k, c)], 1))
+    faces = np.concatenate(faces).astype(np.int64)
+    # membrane: L x = 0 on the new vertices, the rim fixed
+    N = c + 1
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    A = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(N, N)).tocsr()
+    A = ((A + A.T) > 0).astype(np.float64)
+    L = sp.diags(np.asarray(A.sum(1)).ravel()) - A
+    free = np.arange(k, N)
+    L_ff = L[free][:, free].tocsc()
+    rhs = -(L[free][:, :k] @ rim)
+    inner = np.stack([np.atleast_1d(spla.spsolve(L_ff, rhs[:, d])) for d in range(3)], 1)
+    return inner.reshape(-1, 3), faces
 
 
 def part_bones(names: list[str], parents) -> list[np.ndarray]:

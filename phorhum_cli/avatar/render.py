@@ -12,12 +12,16 @@ VIEWS = {"front": 0.0, "side": 90.0, "back": 180.0}
 person's left side toward the viewer)."""
 
 
-def render_view(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray, view: str = "front",
-                size: int = 384, extent: np.ndarray | None = None) -> np.ndarray:
+def render_view(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, view: str = "front",
+                size: int = 384, extent: np.ndarray | None = None, uv: np.ndarray | None = None,
+                texture: np.ndarray | None = None) -> np.ndarray:
     """(size, size, 3) uint8 picture of a Y-up mesh (V, 3) with albedo (V, 3), white background.
 
-    The mesh is turned about the vertical axis through its centre for ``view`` and framed to
-    fit its box, or a box of ``extent`` (3,) about its centre (one scale across a strip)."""
+    With ``uv`` (V, 2) (v up) and ``texture`` (H, W, 3) float in [0, 1] the albedo is looked up
+    in the texture per pixel instead (a decimated textured mesh's vertex colours smear a hem or
+    a seam across its large triangles). The mesh is turned about the vertical axis through its
+    centre for ``view`` and framed to fit its box, or a box of ``extent`` (3,) about its centre
+    (one scale across a strip)."""
     from ..render.mesh_render import render_mesh
 
     if view not in VIEWS:
@@ -36,15 +40,25 @@ def render_view(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray, vie
     light = np.array([-0.35, -0.45, -1.0])
     light /= np.linalg.norm(light)
     shade = 0.45 + 0.6 * np.clip(n @ light, 0, 1)  # facing the camera: n . light > 0
-    img, mask = render_mesh(cam, faces, np.clip(colors * shade[:, None], 0, 1), size, size)
+    if texture is not None and uv is not None:
+        vals, mask = render_mesh(cam, faces, np.concatenate([uv, shade[:, None]], 1), size, size)
+        tex = np.asarray(texture, np.float32)
+        H, W = tex.shape[:2]
+        x = np.clip(np.round(vals[..., 0] * W - 0.5), 0, W - 1).astype(int)
+        y = np.clip(np.round((1.0 - vals[..., 1]) * H - 0.5), 0, H - 1).astype(int)
+        img = np.clip(tex[y, x] * vals[..., 2:3], 0, 1)
+    else:
+        img, mask = render_mesh(cam, faces, np.clip(colors * shade[:, None], 0, 1), size, size)
     img[~mask] = 1.0
     return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
-def strip(frames: list[np.ndarray], faces: np.ndarray, colors: np.ndarray, views=("front", "side"),
-          size: int = 320, shared_framing: bool = True) -> np.ndarray:
+def strip(frames: list[np.ndarray], faces: np.ndarray, colors: np.ndarray | None, views=("front", "side"),
+          size: int = 320, shared_framing: bool = True, uv: np.ndarray | None = None,
+          texture: np.ndarray | None = None) -> np.ndarray:
     """(rows * size, len(frames) * size, 3) uint8: one row per view, one column per frame
-    (vertices (V, 3) each, Y-up)."""
+    (vertices (V, 3) each, Y-up); ``uv`` / ``texture`` as in :func:`render_view`."""
     ext = np.max([f.max(0) - f.min(0) for f in frames], 0) if shared_framing else None
-    rows = [np.concatenate([render_view(f, faces, colors, v, size, ext) for f in frames], 1) for v in views]
+    rows = [np.concatenate([render_view(f, faces, colors, v, size, ext, uv, texture) for f in frames], 1)
+            for v in views]
     return np.concatenate(rows, 0)

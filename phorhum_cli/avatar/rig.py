@@ -78,6 +78,16 @@ class Avatar:
     def bone_names(self) -> list[str]:
         return self.kinematics.names
 
+    def texture(self) -> np.ndarray | None:
+        """(H, W, 3) float albedo atlas in [0, 1], or None (vertex colours)."""
+        if self.uv is None or self.texture_png is None:
+            return None
+        import io
+
+        from PIL import Image
+
+        return np.asarray(Image.open(io.BytesIO(self.texture_png)).convert("RGB"), np.float32) / 255.0
+
     def vertex_colors(self) -> np.ndarray:
         """(V, 3) float albedo per vertex (sampled from the atlas when textured)."""
         if self.colors is not None:

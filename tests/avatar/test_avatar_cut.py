@@ -65,3 +65,65 @@ def test_free_arms_are_not_cut(fused):
     params = BodyParams(phenotype={}, bone_rotvecs={}, rotation=ANNY_TO_CAMERA, translation=np.array([0.0, 0.0, 2.8]))
     av = rig_mesh(body.mesh(params) @ FLIP, body.faces, body, params, 1.0, np.zeros(3))
     assert av.stats["cut"]["cut_edges"] == 0 and len(av.vertices) == body.n_vertices
+
+
+def test_rim_runs_split_a_slit_at_its_side_change():
+    """A slit cut along its whole length has no shared vertex: its boundary loop runs down the
+    arm's side and back up the torso's; closing it whole would sew the arm back on (a web)."""
+    from phorhum_cli.avatar.cut import _rim_runs
+
+    side = np.array([2, 2, 2, 2, 0, 0, 0, 0])
+    assert _rim_runs(list(range(8)), side) == [[0, 1, 2, 3], [4, 5, 6, 7]]
+    shared = np.array([-1, 2, 2, -1, 0, 0])  # ends kept: both runs end on them
+    assert _rim_runs(list(range(6)), shared) == [[0, 1, 2, 3], [3, 4, 5, 0]]
+    assert _rim_runs([5, 6, 7], np.array([0, 0, 0, 0, 0, 1, 1, 1])) == [[5, 6, 7]]
+
+
+def test_cap_patch_is_a_membrane():
+    """A planar circular rim gets a planar patch inside it, every face turned like the fan it
+    replaces; a saddle-shaped rim a patch within the rim's height range (maximum principle)."""
+    from phorhum_cli.avatar.cut import cap_patch
+
+    k = 36
+    a = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    rim = np.stack([np.cos(a), np.sin(a), np.zeros(k)], 1)
+    inner, faces = cap_patch(rim, rings=4)
+    assert inner.shape == (3 * k + 1, 3) and faces.shape == (2 * 3 * k + k, 3)
+    assert np.abs(inner[:, 2]).max() < 1e-9 and np.linalg.norm(inner[:, :2], axis=1).max() < 1.0
+    p = np.concatenate([rim, inner])
+    n = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
+    fan = np.cross(rim[0] - rim[1], -rim[1])  # the fan's face (rim[1], rim[0], centre)
+    assert (n @ fan > 0).all()
+    rim[:, 2] = 0.1 * np.sin(2 * a)
+    inner, _ = cap_patch(rim, rings=4)
+    assert np.abs(inner[:, 2]).max() < 0.1 and abs(inner[-1, 2]) < 1e-9
+
+
+def test_pinch_vertex_comes_apart():
+    """Two closed surfaces of different parts that touch at one vertex (no shared edge) do not
+    stay joined there: the vertex is split, one copy per part."""
+    import trimesh
+
+    from phorhum_cli.avatar.cut import cut_fused_arms
+
+    a = trimesh.creation.uv_sphere(radius=0.1, count=[12, 12])
+    b = a.copy()
+    b.apply_translation([0, 0, 0.2])
+    top = int(np.argmax(a.vertices[:, 2]))
+    bottom = int(np.argmin(b.vertices[:, 2]))
+    v = np.concatenate([a.vertices, b.vertices])
+    fb = np.asarray(b.faces) + len(a.vertices)
+    fb[fb == bottom + len(a.vertices)] = top  # b's south pole is a's north pole
+    f = np.concatenate([a.faces, fb])
+    used = np.unique(f)
+    remap = np.full(len(v), -1)
+    remap[used] = np.arange(len(used))
+    v, f = v[used], remap[f]
+    labels = np.concatenate([np.zeros(len(a.vertices), np.int64), np.ones(len(b.vertices), np.int64)])[used]
+    body_f = np.concatenate([a.faces, np.asarray(b.faces) + len(a.vertices)])
+    body_v = np.concatenate([a.vertices, b.vertices])
+    body_l = np.concatenate([np.zeros(len(a.vertices), np.int64), np.ones(len(b.vertices), np.int64)])
+    c = cut_fused_arms(v, f, np.arange(len(v)), len(v), body_v, body_f, body_l)
+    fa, fb2 = c.faces[: len(a.faces)], c.faces[len(a.faces):]
+    assert len(np.intersect1d(fa, fb2)) == 0  # no vertex used by both spheres
+    assert len(c.vertices) == len(v) + 1 and np.abs(c.vertices[:len(v)] - v).max() == 0.0
