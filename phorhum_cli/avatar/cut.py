@@ -16,8 +16,10 @@ vanishes); in the photo pose both caps lie inside the fused
 volume, where no one sees them, and they come out with the arm as its inner side and with the
 torso as its flank.
 
-Vertices are only ever duplicated (same position, same UV), so the photo pose is the
-reconstruction exactly; the caps are the only new surface.
+Vertices are duplicated (same UV); only the cut line's own vertices move, along the
+reconstructed surface, so that the line is smooth rather than a saw-tooth of mesh edges
+(``straighten_rounds``; 0 keeps the photo pose the reconstruction bit for bit). The caps are
+the only new surface.
 """
 from __future__ import annotations
 
@@ -45,6 +47,9 @@ class CutConfig:
     """Rounds of a neighbour majority filter on the vertices' part labels (a smoother cut line)."""
     cap_rings: int = 4
     """Rings of quads each cap has at most (avatar.cut.cap_patch; a small rim gets fewer)."""
+    straighten_rounds: int = 10
+    """Rounds of smoothing of the cut line along the surface (avatar.cut.straighten_cut; 0: the
+    line keeps the mesh's saw-tooth edges and the photo pose is the input bit for bit)."""
     rigid_ramp: float = 0.05
     """Beyond ``keep_radius`` of that seam each part's weights fade out the other parts' bones
     over this distance (m): smoothed weights would drag a cut arm's inner side (its cap) back
@@ -289,6 +294,10 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
                 far_v[mine] &= cKDTree(ring).query(wv[pinch[mine]], k=1)[0] > cfg.keep_radius * scale
         split[pinch[far_v]] = True
 
+    line = {}
+    if cfg.straighten_rounds and cut_edge.any():
+        wv, line = straighten_cut(wv, wf, edges[cut_edge], split, cfg.straighten_rounds)
+
     # duplicate the split vertices for every side but the lowest label around them
     F0 = len(f0)
     home = np.full(n_welded, n_labels)
@@ -358,10 +367,62 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
     if cap_src:
         cap[len(src) - sum(len(c) for c in cap_src):] = np.repeat(np.arange(len(cap_src)), [len(c) for c in cap_src])
     stats = {"cut_edges": int(cut_edge.sum()), "split_vertices": int(split.sum()), "caps": len(cap_f),
+             **line,
              "cap_faces": n_cap_faces, "arm_faces": [int((fl == g).sum()) for g in range(1, n_labels)]}
     return Cut(vertices=wv2[welded2], faces=new_f, source=src, cap=cap, welded=welded2,
                welded_vertices=wv2, welded_labels=wl2, stats=stats)
 
+
+
+
+def straighten_cut(wv: np.ndarray, wf: np.ndarray, cut_pairs: np.ndarray, split: np.ndarray,
+                   rounds: int = 10, step: float = 0.5) -> tuple[np.ndarray, dict]:
+    """Welded vertices (U, 3) with the cut line's inner vertices slid along the surface toward
+    a smooth line: -> (vertices, {"cut_line_moved_mm": largest move (mm of the frame),
+    "cut_line_length_ratio": the line's length after / before}).
+
+    The cut runs along mesh edges between faces of two parts, so on a decimated mesh it is a
+    saw-tooth one triangle deep, and once the arm moves away the teeth show as spikes on both
+    rims. A few rounds of Laplacian smoothing along the line (each vertex halfway toward the
+    mean of its two neighbours on the line; ends and junctions fixed), each followed by a
+    projection back onto the input surface, take the teeth out; every vertex stays on the
+    reconstructed surface."""
+    import scipy.sparse as sp
+    import trimesh
+
+    U = len(wv)
+    pairs = np.asarray(cut_pairs, np.int64)
+    G = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(U, U)).tocsr()
+    G = ((G + G.T) > 0).astype(np.float64)
+    deg = np.asarray(G.sum(1)).ravel()
+    mov = np.flatnonzero((deg == 2) & split)
+    if not len(mov):
+        return wv, {"cut_line_moved_mm": 0.0, "cut_line_length_ratio": 1.0}
+    # candidates for the projection: the faces around each moving vertex's 1-ring (a vertex
+    # moves at most about one edge); trimesh's vectorised point-triangle distance on those
+    # pairs is ~50x faster than a closest_point query against the whole mesh
+    faces = np.asarray(wf, np.int64)
+    F = len(faces)
+    VF = sp.coo_matrix((np.ones(3 * F), (faces.ravel(), np.repeat(np.arange(F), 3))), shape=(U, F)).tocsr()
+    ring = sp.coo_matrix((np.ones(3 * F), (np.repeat(np.arange(F), 3), faces.ravel())), shape=(F, U)).tocsr()
+    near = (VF[mov] @ ring @ VF).tocsr()  # (M, F): faces touching the 1-ring of each moving vertex
+    rows = np.repeat(np.arange(len(mov)), np.diff(near.indptr))
+    cand = near.indices  # (pairs,) face index per (moving vertex, candidate)
+    p = np.array(wv, np.float64, copy=True)
+    tri = np.asarray(wv, np.float64)[faces[cand]]  # (pairs, 3, 3): the input surface
+    Gm = G[mov]
+    for _ in range(rounds):
+        target = np.asarray(Gm @ p) / 2.0
+        q = p[mov] + step * (target - p[mov])
+        cp = trimesh.triangles.closest_point(tri, q[rows])  # (pairs, 3)
+        d = np.linalg.norm(cp - q[rows], axis=1)
+        best = np.full(len(mov), np.inf)
+        np.minimum.at(best, rows, d)
+        pick = np.flatnonzero(d == best[rows])
+        p[mov[rows[pick]]] = cp[pick]
+    length = lambda x: float(np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1).sum())  # noqa: E731
+    return p, {"cut_line_moved_mm": round(float(np.linalg.norm(p[mov] - wv[mov], axis=1).max() * 1000.0), 2),
+               "cut_line_length_ratio": round(length(p) / max(length(np.asarray(wv, np.float64)), 1e-12), 4)}
 
 
 def cap_patch(rim: np.ndarray, rings: int = 4) -> tuple[np.ndarray, np.ndarray]:

@@ -47,10 +47,21 @@ def test_cut_frees_fused_arms(fused):
     cut = rig_mesh(v, f, body, HANGING, 1.0, np.zeros(3))
     st = cut.stats["cut"]
     assert st["cut_edges"] > 100 and st["caps"] >= 4, st  # both sides of both arms closed
-    # the photo pose is the input exactly: copies only, bind pose = identity per bone
+    # the photo pose is the input: copies, exact off the cut line; the line's vertices slid
+    # along the surface (its saw-tooth straightened: shorter), never off it
+    import trimesh
+
     keep = cut.cap < 0
-    assert np.abs(cut.vertices[keep] - v[cut.source[keep]]).max() == 0.0
+    moved = np.abs(cut.vertices[keep] - v[cut.source[keep]]).max(1) > 0
+    assert 0 < moved.sum() <= st["split_vertices"] * 3, (moved.sum(), st)
+    _, dist, _ = trimesh.proximity.closest_point(trimesh.Trimesh(v, f, process=False), cut.vertices[keep][moved])
+    assert dist.max() < 1e-6 and st["cut_line_moved_mm"] < 20.0, (dist.max(), st)  # 1 cm grid: 12.2 mm
+    assert st["cut_line_length_ratio"] < 0.8, st  # measured 0.54: the staircase of a 1 cm grid
     assert np.abs(skinning_matrices(cut, cut.photo_world, cut.placement) - np.eye(4)).max() < 1e-9
+    # with the line left as it is, the copies are the input bit for bit
+    raw = rig_mesh(v, f, body, HANGING, 1.0, np.zeros(3), cut=CutConfig(straighten_rounds=0))
+    keep = raw.cap < 0
+    assert np.abs(raw.vertices[keep] - v[raw.source[keep]]).max() == 0.0
     (vp,), _, _ = repose(plain, [NAMED_POSES["t-pose"]], body)
     (vc,), _, _ = repose(cut, [NAMED_POSES["t-pose"]], body)
     n_plain, n_cut = _stretched(plain, vp), _stretched(cut, vc)
