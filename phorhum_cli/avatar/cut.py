@@ -12,7 +12,8 @@ shoulder joint, the surface is cut: the vertices along the cut are duplicated, o
 side, so the two sides no longer share an edge and each takes weights from its own body part.
 Near the shoulder the surface stays whole, so the weights still blend there. The hole each side
 leaves is closed by a membrane (rings of quads toward its centre, placed where their Laplacian
-vanishes); in the photo pose both caps lie inside the fused
+vanishes; a slit, a crease cut from end to end, stays open on both sides); in the photo pose
+both caps lie inside the fused
 volume, where no one sees them, and they come out with the arm as its inner side and with the
 torso as its flank.
 
@@ -210,8 +211,10 @@ def _rim_runs(loop: list[int], side: np.ndarray) -> list[list[int]]:
     """Split a boundary loop into the rims to close: runs of one side, ending at shared vertices
     (side -1, kept as both runs' end points) or where the side changes.
 
-    A slit whose two ends were both split has no shared vertex: its loop runs down one side and
-    back up the other, and closing it whole would sew the arm to the torso again (a web)."""
+    A crease cut along its whole length is a slit, not a hole: its loop runs down one side and
+    back up the other, and closing it whole would sew the arm to the torso again (a web). The
+    caller closes only runs between two shared vertices (a hole's rim) and whole loops; a run
+    that ends where the side changes is one side of a slit and is left open."""
     lp = np.asarray(loop, np.int64)
     s = side[lp]
     shared = np.flatnonzero(s < 0)
@@ -331,6 +334,7 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
     any_unwelded[welded2] = np.arange(len(welded2))
     cap_v, cap_src, cap_w, cap_f, cap_lab = [], [], [], [], []
     n_v, n_w = len(src), len(wv2)
+    n_slits = 0
     for loop in (_loops(new_wf) if cut_edge.any() else []):
         s = side[loop]
         if (s < 0).all():
@@ -338,6 +342,9 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
         polys = _rim_runs(loop, side)
         for poly in polys:
             if len(poly) < 3 or (side[poly] < 0).all():
+                continue
+            if len(polys) > 1 and not (side[poly[0]] < 0 and side[poly[-1]] < 0):
+                n_slits += 1  # one side of a slit: closed against its chord it stood out as a flap
                 continue
             poly = poly[:-1] if poly[0] == poly[-1] else poly
             if len(poly) < 3:
@@ -367,6 +374,7 @@ def cut_fused_arms(vertices: np.ndarray, faces: np.ndarray, welded: np.ndarray, 
     if cap_src:
         cap[len(src) - sum(len(c) for c in cap_src):] = np.repeat(np.arange(len(cap_src)), [len(c) for c in cap_src])
     stats = {"cut_edges": int(cut_edge.sum()), "split_vertices": int(split.sum()), "caps": len(cap_f),
+             "open_slit_sides": n_slits,
              **line,
              "cap_faces": n_cap_faces, "arm_faces": [int((fl == g).sum()) for g in range(1, n_labels)]}
     return Cut(vertices=wv2[welded2], faces=new_f, source=src, cap=cap, welded=welded2,
