@@ -237,10 +237,16 @@ def rig_result(result_dir: str | Path, body=None, cfg: SkinConfig = SkinConfig()
     src = av.source
     if use_tex:
         uv = uv[src]
-        for k in np.unique(av.cap[av.cap >= 0]):  # a cap has no atlas place: one texel of its rim
-            sel = np.flatnonzero(av.cap == k)
-            uv[sel] = uv[sel[-1]]  # its centre's (one rim vertex's) texel: a flat inner side
         av.uv, av.texture_png = uv, png.read_bytes()
+        caps = np.unique(av.cap[av.cap >= 0])
+        if len(caps):  # a cap has no atlas place: one texel of its rim, the median-coloured one
+            rim_col = av.vertex_colors()  # texels at the copied uvs
+            for k in caps:
+                sel = np.flatnonzero(av.cap == k)
+                rim = sel[np.isin(src[sel], src[av.cap < 0])] if len(sel) > 1 else sel
+                col = rim_col[rim]
+                pick = rim[int(np.argmin(np.abs(col - np.median(col, 0)).sum(1)))]
+                uv[sel] = uv[pick]  # a texel on a chart's edge can be atlas padding (white)
     else:
         av.colors = np.clip(surf["albedo"], 0, 1)[src] if "albedo" in surf else None
     av.stats["mesh"] = "mesh_textured_atlas.npz" if use_tex else "surface.npz"
