@@ -89,7 +89,19 @@ class PhotoAlbedoConfig:
     dark: it is scaled up until this percentile of the regional (``match_neighbours`` seen
     vertices) de-lit luminance is 1 (never scaled down; 100 or more: off)."""
 
+    network_colour_trust: float = 0.0
+    """Share (0..1, in log space) of the per-channel gap between the de-lit photo and the network's
+    albedo, averaged over the confidently seen surface, that is put down to the estimated light
+    rather than to the network: the input light's shading is scaled per channel by
+    exp(-trust x mean log(network / de-lit)) before dividing. 0: the light is trusted as is.
+    Measured on the generated test split (20 examples, benchmarks/albedo.py): 0.5 gives front
+    +0.08 dB (better on 10 of 20) and back +0.05 dB (15 of 20) over 0; 1.0 front -0.06 dB. Off by
+    default: on real photos the network's colour is the less reliable one (a dark suit came out
+    grey-green), and trusting it halfway turns a 0.1 suit under a 0.5 network guess into 0.22."""
+
     def __post_init__(self) -> None:
+        if not 0.0 <= self.network_colour_trust <= 1.0:
+            raise ConfigError(f"network_colour_trust {self.network_colour_trust} must be in [0, 1]")
         if not 64 <= self.max_side <= 8192:
             raise ConfigError(f"photo max_side {self.max_side} must be in [64, 8192] pixels")
         if not 0.0 < self.shading_floor < 1.0:
@@ -222,6 +234,10 @@ class PhotoAlbedo:
         self.weight_map = self._weight_map(matte)
         # colour gains from the vertices themselves: the seen ones measure de-lit / network
         delit, w, clipped = self._seen(self.vertices)
+        self.light_gain = self._light_gain(delit, w, clipped)
+        if (self.light_gain != 1.0).any():
+            self.shading = self.shading * self.light_gain
+            delit, w, clipped = self._seen(self.vertices)
         self.shading_scale = self._shading_scale(w, clipped)
         if self.shading_scale != 1.0:
             self.shading = self.shading * np.float32(self.shading_scale)
@@ -290,6 +306,18 @@ class PhotoAlbedo:
         lum = np.array([0.2126, 0.7152, 0.0722], np.float32)
         self._ratio[idx] = (col @ lum) / np.maximum(s @ lum, cfg.shading_floor)
         return delit, w, clipped
+
+    def _light_gain(self, delit: np.ndarray, w: np.ndarray, clipped: np.ndarray) -> np.ndarray:
+        """(3,) float32 per-channel scale of the input light's shading (``network_colour_trust``)."""
+        cfg = self.cfg
+        sel = (w >= cfg.match_min_weight) & ~clipped
+        if cfg.network_colour_trust <= 0.0 or sel.sum() < 20:
+            return np.ones(3, np.float32)
+        eps = 0.02
+        wt = w[sel, None]
+        rho = (wt * (np.log(self.network_albedo[sel] + eps) - np.log(delit[sel] + eps))).sum(0) / wt.sum()
+        lim = np.log(cfg.gain_limit)
+        return np.exp(-cfg.network_colour_trust * np.clip(rho, -lim, lim)).astype(np.float32)
 
     def _shading_scale(self, w: np.ndarray, clipped: np.ndarray) -> float:
         """One scale (>= 1) of the input light's shading: raised until the ``ceiling_percentile``

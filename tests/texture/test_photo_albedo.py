@@ -106,6 +106,25 @@ def test_sphere_front_is_de_lit_and_a_dark_suit_stays_dark_behind():
     assert (pa.vertex_weight[back] == 0).all()
 
 
+def test_network_colour_trust_moves_a_wrongly_coloured_light_toward_the_network():
+    """A sphere of albedo 0.4 photographed under the test light, estimated light too blue
+    (shading x (0.8, 1.0, 1.25)), network albedo right in colour: trusted 0 the de-lit front is
+    off by the light's error (0.5, 0.4, 0.32); trusted 1 the light's gain is undone (0.4 all
+    round, within 0.02); halfway it lies between, at the geometric mean."""
+    photo, cov = render_photo(lambda p: np.full((len(p), 3), 0.4))
+    v, f, n = sphere()
+    wrong = lambert(n) * np.array([0.8, 1.0, 1.25], np.float32)
+    net = np.full((len(v), 3), 0.4, np.float32)
+    facing = -np.einsum("vd,vd->v", n, v / np.linalg.norm(v, axis=1, keepdims=True)) > 0.7
+    got = {}
+    for trust in (0.0, 0.5, 1.0):
+        pa = PhotoAlbedo(v, f, n, wrong, net, photo, cov, PhotoAlbedoConfig(network_colour_trust=trust))
+        got[trust] = np.median(pa.vertex_albedo()[facing], 0)
+    assert np.abs(got[0.0] - 0.4 / np.array([0.8, 1.0, 1.25])).max() < 0.02, got
+    assert np.abs(got[1.0] - 0.4).max() < 0.02, got
+    assert np.abs(got[0.5] - np.sqrt(got[0.0] * got[1.0])).max() < 0.02, got
+
+
 def test_gains_at_anchor_vertices_match_the_gains_at_every_vertex():
     """A half-dark sphere (the network sees it grey): gains averaged at ~300 anchor vertices and
     interpolated give the same albedo as gains at all 2,562 vertices, within 2/255 on average."""
