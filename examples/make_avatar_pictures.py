@@ -1,5 +1,5 @@
 """README pictures of avatars: a real photo's reconstruction re-posed to the A-pose and a
-walking step, from the front and the side (examples/pictures/avatar_poses.png), and the same
+walking step, from the front, the side and the back (examples/pictures/avatar_poses.png), and the same
 avatar in a T-pose and with raised arms rigged without and with the cut of fused arms
 (examples/pictures/avatar_cut.png).
 
@@ -32,8 +32,10 @@ def main() -> None:
     ext = np.max([f.max(0) - f.min(0) for f in frames], 0)
     crop = np.asarray(Image.open(result / "input.png").convert("RGB").resize((360, 360)))
     top = [crop] + [render_view(f, av.faces, colors, "front", 360, ext, uv, tex) for f in frames]
-    bottom = [np.full_like(crop, 255)] + [render_view(f, av.faces, colors, "side", 360, ext, uv, tex) for f in frames]
-    Image.fromarray(np.concatenate([np.concatenate(top, 1), np.concatenate(bottom, 1)], 0)).save(out / "avatar_poses.png")
+    blank = np.full_like(crop, 255)
+    side = [blank] + [render_view(f, av.faces, colors, "side", 360, ext, uv, tex) for f in frames]
+    back = [blank] + [render_view(f, av.faces, colors, "back", 360, ext, uv, tex) for f in frames]
+    Image.fromarray(np.concatenate([np.concatenate(r, 1) for r in (top, side, back)], 0)).save(out / "avatar_poses.png")
     print(out / "avatar_poses.png")
 
     from phorhum_cli.avatar.cut import CutConfig
