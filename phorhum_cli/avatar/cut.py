@@ -406,9 +406,10 @@ def straighten_cut(wv: np.ndarray, wf: np.ndarray, cut_pairs: np.ndarray, split:
     mov = np.flatnonzero((deg == 2) & split)
     if not len(mov):
         return wv, {"cut_line_moved_mm": 0.0, "cut_line_length_ratio": 1.0}
-    # candidates for the projection: the faces around each moving vertex's 1-ring (a vertex
-    # moves at most about one edge); trimesh's vectorised point-triangle distance on those
-    # pairs is ~50x faster than a closest_point query against the whole mesh
+    # candidates for the projection: the faces touching each moving vertex's 1-ring, so that
+    # trimesh's vectorised point-triangle distance runs on a few pairs per vertex instead of a
+    # closest_point query against the whole mesh (each result is on a face of the input, so on
+    # its surface; a vertex that slides further than its 1-ring lands on the nearest of these)
     faces = np.asarray(wf, np.int64)
     F = len(faces)
     VF = sp.coo_matrix((np.ones(3 * F), (faces.ravel(), np.repeat(np.arange(F), 3))), shape=(U, F)).tocsr()
