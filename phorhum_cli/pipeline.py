@@ -337,7 +337,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             from .texture import bake_result_dir
             t = time.perf_counter()
             baked = bake_result_dir(tmp, size=texture_size, device=dev, progress=progress, model=model,
-                                    albedo=albedo)
+                                    albedo=albedo, photo_albedo=photo_parts["photo_albedo"])
             record["atlas_albedo"] = albedo
             record["files"].update({k: Path(v).name for k, v in baked.items()})
             record["timings"]["bake_s"] = time.perf_counter() - t

@@ -94,17 +94,45 @@ def _cluster(v, f, cell, values):
     return nv[used], remap[nf], None if nval is None else nval[used]
 
 
-def unwrap(vertices: np.ndarray, faces: np.ndarray, size: int, padding: int = 4
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+UNWRAP_PART_FACES = 1250
+"""Faces per part of :func:`unwrap`'s split (at most ``UNWRAP_MAX_PARTS`` parts)."""
+UNWRAP_MAX_PARTS = 8
+
+
+def unwrap(vertices: np.ndarray, faces: np.ndarray, size: int, padding: int = 4,
+           parts: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return xatlas charts packed into an S x S atlas: (vmap (W,), faces (F, 3), uv (W, 2)).
 
-    ``vmap`` maps each atlas vertex to its source vertex (seams split vertices).
+    ``vmap`` maps each atlas vertex to its source vertex (seams split vertices); the faces keep
+    the input's order.
+
+    ``parts`` (None: one per ``UNWRAP_PART_FACES`` faces, at most ``UNWRAP_MAX_PARTS``): the
+    mesh is cut into that many bands of equal face count along its longest axis and each band
+    is added to the atlas as its own mesh. xatlas segments meshes in parallel (its own task
+    threads) and its chart growing costs more than linearly in the faces of a mesh: 10k faces
+    of the README photo's body unwrap in 1.1-1.3 s as 8 bands against 3.2-4.4 s whole
+    (2 cores), with 163 charts instead of 131 and the same atlas use (0.66 vs 0.64). A band's
+    edge is one more chart seam, baked from the same surface on both sides like every other.
     """
     import xatlas
 
     t = time.perf_counter()
+    v = np.asarray(vertices, np.float32)
+    fc = np.asarray(faces, np.int64)
+    k = parts if parts is not None else min(UNWRAP_MAX_PARTS, max(1, len(fc) // UNWRAP_PART_FACES))
+    k = max(1, min(int(k), len(fc)))
+    cent = v[fc].mean(1)  # (F, 3)
+    axis = int(np.argmax(np.ptp(v, axis=0))) if len(v) else 0
+    order = np.argsort(cent[:, axis], kind="stable")
+    band = np.empty(len(fc), np.int64)
+    band[order] = np.arange(len(fc)) * k // max(len(fc), 1)  # equal face counts per band
     atlas = xatlas.Atlas()
-    atlas.add_mesh(np.asarray(vertices, np.float32), np.asarray(faces, np.uint32))
+    members = []
+    for b in range(k):
+        sel = np.flatnonzero(band == b)
+        used, local = np.unique(fc[sel], return_inverse=True)
+        atlas.add_mesh(v[used], local.reshape(-1, 3).astype(np.uint32))
+        members.append((sel, used))
     co = xatlas.ChartOptions()
     co.max_iterations = 1  # the default 1 already; more refines charts for little gain
     po = xatlas.PackOptions()
@@ -114,9 +142,16 @@ def unwrap(vertices: np.ndarray, faces: np.ndarray, size: int, padding: int = 4
     po.bruteForce = False
     po.blockAlign = True  # aligns charts to 4x4 blocks: packing ~1.7x faster here, same coverage
     atlas.generate(co, po)
-    vmap, f, uv = atlas[0]
-    log.info("xatlas: %d faces -> %d charts in %.1f s", len(faces), atlas.chart_count, time.perf_counter() - t)
-    return vmap.astype(np.int64), f.astype(np.int64), uv.astype(np.float64)
+    vmaps, out_f, uvs, base = [], np.empty((len(fc), 3), np.int64), [], 0
+    for b, (sel, used) in enumerate(members):
+        vm, f, uv = atlas[b]
+        vmaps.append(used[vm.astype(np.int64)])
+        out_f[sel] = f.astype(np.int64) + base
+        uvs.append(uv.astype(np.float64))
+        base += len(vm)
+    log.info("xatlas: %d faces in %d bands -> %d charts in %.1f s", len(fc), k, atlas.chart_count,
+             time.perf_counter() - t)
+    return np.concatenate(vmaps), out_f, np.concatenate(uvs)
 
 
 def rasterize_uv(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = 20000
@@ -169,11 +204,17 @@ def rasterize_uv_conservative(uv: np.ndarray, faces: np.ndarray, size: int, chun
     it from the next chart over (a dark dot of hair on a jaw, where a sliver of face chart lay
     beside the gutter). Here each chart colours the texels it touches, from its own surface.
     Returns (face (S, S) int64, -1 = none; bary (S, S, 3) float32, of the sample point).
+
+    Two passes: the texels whose centre lies in a face are :func:`rasterize_uv`'s; only the
+    rest (the ring around each chart) is searched for the nearest face within half a texel
+    diagonal. On the README photo's 10k-face atlas at 1024² that is 0.9 s instead of 3.0 s for
+    one pass over every (face, texel) pair of the grown boxes, with the same texels covered.
     """
     S = int(size)
+    face0, bary0 = rasterize_uv(uv, faces, S, chunk)
+    face_id, bary = face0.reshape(-1), bary0.reshape(-1, 3)
+    free = face_id < 0  # texels no face centre-covers: the ones the ring pass may fill
     best = np.full(S * S, np.inf)
-    face_id = np.full(S * S, -1, np.int64)
-    bary = np.zeros((S * S, 3), np.float32)
     p = np.stack([uv[:, 0] * S - 0.5, (1.0 - uv[:, 1]) * S - 0.5], 1)
     reach = 0.5 * np.sqrt(2.0)  # a texel square touches a face within its half-diagonal
     for s in range(0, len(faces), chunk):
@@ -186,35 +227,31 @@ def rasterize_uv_conservative(uv: np.ndarray, faces: np.ndarray, size: int, chun
         cnt = w * h
         fidx = np.repeat(np.arange(len(fc)), cnt)
         k = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        q = np.stack([lo[fidx, 0] + k % w[fidx], lo[fidx, 1] + k // w[fidx]], 1).astype(np.float64)  # (K, 2)
-        t3 = tri[fidx]  # (K, 3, 2)
-        # closest point of the triangle: the centre if inside, else the nearest point of an edge
-        a, b, c = t3[:, 0], t3[:, 1], t3[:, 2]
-        d = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])
-        d = np.where(np.abs(d) > 1e-12, d, 1e-12)
-        l0 = ((b[:, 1] - c[:, 1]) * (q[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (q[:, 1] - c[:, 1])) / d
-        l1 = ((c[:, 1] - a[:, 1]) * (q[:, 0] - c[:, 0]) + (a[:, 0] - c[:, 0]) * (q[:, 1] - c[:, 1])) / d
-        lam = np.stack([l0, l1, 1.0 - l0 - l1], 1)  # (K, 3)
-        dist = np.zeros(len(q))
-        inside = (lam >= -1e-7).all(1)
-        out = ~inside
-        if out.any():
-            qo, to = q[out], t3[out]
-            dists, lams = [], []
-            for i, j in ((0, 1), (1, 2), (2, 0)):
-                e = to[:, j] - to[:, i]
-                t = np.clip(((qo - to[:, i]) * e).sum(1) / np.maximum((e * e).sum(1), 1e-18), 0.0, 1.0)
-                dists.append(np.linalg.norm(to[:, i] + t[:, None] * e - qo, axis=1))
-                lm = np.zeros((len(qo), 3))
-                lm[:, i], lm[:, j] = 1.0 - t, t
-                lams.append(lm)
-            dists = np.stack(dists, 1)
-            pick = dists.argmin(1)
-            dist[out] = dists[np.arange(len(qo)), pick]
-            lam[out] = np.stack(lams, 1)[np.arange(len(qo)), pick]
-        ok = dist <= reach
-        tex = (q[ok, 1] * S + q[ok, 0]).astype(np.int64)
-        dk, fk, lk = dist[ok], fidx[ok] + s, lam[ok]
+        wf = w[fidx]
+        qx, qy = lo[fidx, 0] + k % wf, lo[fidx, 1] + k // wf
+        tex = qy * S + qx
+        keep = free[tex]
+        fidx, tex = fidx[keep], tex[keep]
+        if len(tex) == 0:
+            continue
+        q = np.stack([qx[keep], qy[keep]], 1).astype(np.float64)  # (K, 2)
+        to = tri[fidx]  # (K, 3, 2)
+        # the texel centre is outside every face here: the nearest point of the nearest edge
+        dists, ts = [], []
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            e = to[:, j] - to[:, i]
+            t = np.clip(((q - to[:, i]) * e).sum(1) / np.maximum((e * e).sum(1), 1e-18), 0.0, 1.0)
+            dists.append(np.linalg.norm(to[:, i] + t[:, None] * e - q, axis=1))
+            ts.append(t)
+        dists, ts = np.stack(dists, 1), np.stack(ts, 1)  # (K, 3)
+        pick = dists.argmin(1)
+        rows = np.arange(len(q))
+        dk, tk = dists[rows, pick], ts[rows, pick]
+        lam = np.zeros((len(q), 3))
+        lam[rows, pick] = 1.0 - tk
+        lam[rows, (pick + 1) % 3] = tk
+        ok = dk <= reach
+        tex, dk, fk, lk = tex[ok], dk[ok], fidx[ok] + s, lam[ok]
         order = np.argsort(-dk, kind="stable")  # nearest last: it wins the assignment
         tex, dk, fk, lk = tex[order], dk[order], fk[order], lk[order]
         better = dk < best[tex]

@@ -288,7 +288,7 @@ def photo_query_size(pa, size: int) -> int:
 
 def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", progress: ProgressFn | None = None,
                     model=None, checkpoint: str | Path | None = None,
-                    max_faces: int = MAX_FACES, albedo: str | None = None) -> dict[str, Path]:
+                    max_faces: int = MAX_FACES, albedo: str | None = None, photo_albedo=None) -> dict[str, Path]:
     """Bake the albedo atlas of a reconstruction folder in place; return name -> path.
 
     ``albedo`` ``network``: re-encodes ``input.png`` with ``model`` (or the checkpoint named in
@@ -299,6 +299,9 @@ def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", prog
     ``albedo`` says (``network`` for results older than the photo albedo). Writes
     mesh_textured.{glb,obj,mtl,png} and mesh_textured_atlas.npz in the same Y-up frame as
     mesh_albedo.glb, and records the source as result.json's ``atlas_albedo``.
+    ``photo_albedo``: the folder's :class:`~.photo_albedo.PhotoAlbedo` when the caller already
+    has it (``reconstruct --texture``: the one it made the vertex albedo with), else rebuilt
+    from the folder's files.
     """
     import torch
 
@@ -312,7 +315,7 @@ def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", prog
     fn = None
     query_size = QUERY_SIZE
     if albedo == "photo":
-        fn = photo_albedo_of_result(result_dir, surf)
+        fn = photo_albedo if photo_albedo is not None else photo_albedo_of_result(result_dir, surf)
         query_size = photo_query_size(fn, size)
         model = None
     else:

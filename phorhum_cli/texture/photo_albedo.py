@@ -175,7 +175,9 @@ def crop_photo(image: np.ndarray, transform: dict | None, mask: np.ndarray | Non
     matte = None
     if mask is not None:
         matte = cv2.resize(np.asarray(mask, np.float32), (P, P), interpolation=cv2.INTER_LINEAR)
-        matte = np.clip(matte, 0.0, 1.0)
+        # quantised as photo_matte.png stores it, so that a PhotoAlbedo built here and one
+        # built from the result folder (``phorhum bake`` later) are the same
+        matte = (np.clip(matte, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8).astype(np.float32) / 255.0
     return photo, matte
 
 
@@ -454,7 +456,9 @@ def attach_photo_albedo(rec, image: np.ndarray, transform: dict | None, mask: np
     ``image`` (H, W, 3) uint8 is the full photo, ``transform`` the detector's crop transform
     (None: ``image`` is the pre-cropped input), ``mask`` the detector's matte in the crop.
     Returns what the result folder keeps: ``photo`` (P, P, 3) uint8, ``matte`` (P, P) float32 or
-    None, ``albedo_network`` and ``albedo_photo`` (V, 3) float32.
+    None, ``albedo_network`` and ``albedo_photo`` (V, 3) float32; and ``photo_albedo``, the
+    :class:`PhotoAlbedo` itself (the same one :func:`photo_albedo_of_result` rebuilds from those
+    files: ``reconstruct --texture`` bakes with it instead of building it twice).
     """
     import time
 
@@ -470,4 +474,4 @@ def attach_photo_albedo(rec, image: np.ndarray, transform: dict | None, mask: np
     rec.timings["photo_albedo_s"] = time.perf_counter() - t
     log.info("photo albedo: %d x %d photo, %.0f %% of the vertices seen", photo.shape[1], photo.shape[0],
              100.0 * float((pa.vertex_weight > 0).mean()))
-    return {"photo": photo, "matte": matte, "albedo_network": net, "albedo_photo": alb}
+    return {"photo": photo, "matte": matte, "albedo_network": net, "albedo_photo": alb, "photo_albedo": pa}

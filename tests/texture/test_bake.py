@@ -155,3 +155,23 @@ def test_bake_bad_inputs_are_mesh_errors(tmp_path):
     (tmp_path / "d").mkdir()
     with pytest.raises(MeshError, match="not a phorhum result directory"):
         bake_result_dir(tmp_path / "d", size=64)
+
+
+@pytest.mark.parametrize("parts", [1, 4])
+def test_unwrap_in_bands_keeps_every_face_and_overlaps_no_chart(parts):
+    """unwrap's bands (xatlas meshes segmented in parallel): every face keeps its vertices, the
+    uvs lie in the atlas, and the charts of different bands do not overlap (the union of the
+    rasterised faces covers what their areas add up to)."""
+    from phorhum_cli.texture.atlas import rasterize_uv, unwrap
+
+    m = trimesh.creation.icosphere(subdivisions=4, radius=0.4)  # 5,120 faces
+    v = m.vertices * np.array([1.0, 2.5, 0.7])
+    vmap, af, uv = unwrap(v, m.faces, 512, parts=parts)
+    assert af.shape == m.faces.shape and np.array_equal(vmap[af], m.faces)
+    assert uv.min() >= 0.0 and uv.max() <= 1.0
+    t = uv[af]  # (F, 3, 2)
+    area = 0.5 * np.abs((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
+                        - (t[:, 2, 0] - t[:, 0, 0]) * (t[:, 1, 1] - t[:, 0, 1])).sum()
+    face_id, _ = rasterize_uv(uv, af, 1024)
+    covered = (face_id >= 0).mean()
+    assert area > 0.3 and covered == pytest.approx(area, rel=0.03), (area, covered)

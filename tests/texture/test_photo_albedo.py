@@ -292,3 +292,31 @@ def test_bad_albedo_source_is_one_line_and_exit_2(tmp_path, tiny_checkpoint, per
     assert r.returncode == 2, r.stderr
     lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
     assert len(lines) == 1 and "photo, network" in lines[0], r.stderr
+
+
+def test_reconstructs_photo_albedo_is_the_one_bake_rebuilds_from_the_folder(tmp_path):
+    """``reconstruct --texture`` bakes with the PhotoAlbedo it made the vertex albedo with; it
+    must equal the one ``phorhum bake`` rebuilds later from photo.png / photo_matte.png /
+    surface.npz (the matte is quantised as the PNG stores it), texel for texel."""
+    from types import SimpleNamespace
+
+    from phorhum_cli.io.images import save_png
+    from phorhum_cli.texture.photo_albedo import MATTE_FILE, PHOTO_FILE, attach_photo_albedo, photo_albedo_of_result
+
+    v, f, n = sphere(0.5, 3)
+    rng = np.random.default_rng(3)
+    shading = lambert(n)
+    rec = SimpleNamespace(vertices=v.astype(np.float32), faces=f, normals=n, shading=shading,
+                          albedo=rng.random((len(v), 3)).astype(np.float32), timings={})
+    photo = (rng.random((120, 120, 3)) * 255).astype(np.uint8)
+    jj, ii = np.meshgrid(np.arange(120), np.arange(120))
+    mask = np.clip(1.3 - np.hypot(jj - 60, ii - 60) / 40.0, 0, 1).astype(np.float32)  # soft edge
+    parts = attach_photo_albedo(rec, photo, None, mask)
+    save_png(tmp_path / PHOTO_FILE, parts["photo"])
+    save_png(tmp_path / MATTE_FILE, np.repeat(parts["matte"][..., None], 3, axis=-1))
+    surf = {"vertices": rec.vertices, "faces": f.astype(np.int32), "normals": n, "shading": shading,
+            "albedo": parts["albedo_photo"], "albedo_network": parts["albedo_network"]}
+    again = photo_albedo_of_result(tmp_path, surf)
+    pts = v[rng.choice(len(v), 500)] + rng.normal(0, 0.003, (500, 3))
+    assert np.array_equal(parts["photo_albedo"](pts), again(pts))
+    assert np.array_equal(parts["photo_albedo"].vertex_albedo(), again.vertex_albedo())
