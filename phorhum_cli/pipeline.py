@@ -49,6 +49,12 @@ class Reconstruction:
     stats: dict = field(default_factory=dict)
 
 
+NORMALS_BATCH = 8192
+"""Vertices per autograd batch of the colour pass (albedo + SDF gradient): the activations of
+8,192 points stay in cache; at 32,768 the pass over the README photo's 43k vertices took
+2.4 s against 1.8 s (mean of 4 alternating runs each, 2 cores)."""
+
+
 def _batched_query(model, enc, points: np.ndarray, device, batch: int, normals: bool = False):
     outs = []
     for i in range(0, len(points), batch):
@@ -104,7 +110,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
     t2 = time.perf_counter()
     V = len(mesh.vertices)
     if V:
-        albedo, grad = _batched_query(model, enc, mesh.vertices, device, 32768, normals=True)
+        albedo, grad = _batched_query(model, enc, mesh.vertices, device, NORMALS_BATCH, normals=True)
         nrm = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-8)
         with torch.no_grad():
             s = model.shade(torch.from_numpy(nrm).float().to(device)[None], enc.code)[0].cpu().numpy()

@@ -25,7 +25,13 @@ class RefineConfig:
     """Pose refinement against the reconstruction."""
 
     steps: int = 120
-    """Adam steps (0: keep the photo fit's pose)."""
+    """Adam steps at most (0: keep the photo fit's pose)."""
+    tol: float = 0.005
+    """Stop at a renewal of the correspondences once the loss changed by less than this fraction
+    over the last ``rematch_every`` steps (0: always run ``steps``). On the README photo the
+    loss is flat from step ~70 (0.00337 at 60, 0.00336 at 70, 0.00335 from 80 to 120): the
+    refit stops at 70 of 120 steps, ~2 s sooner: mesh-to-body 34.56 mm instead of 34.33 (from
+    43.87 before the refit), the largest bone turned 19.5 instead of 21.3 degrees."""
     lr: float = 0.03
     """Adam learning rate (rotation vectors, radians)."""
     rematch_every: int = 10
@@ -41,8 +47,8 @@ class RefineConfig:
     body's normals for matching come from a full no-grad pose at each renewal."""
 
     def __post_init__(self) -> None:
-        if self.steps < 0 or self.rematch_every < 1 or self.samples < 10:
-            raise ValueError("steps must be >= 0, rematch_every >= 1 and samples >= 10")
+        if self.steps < 0 or self.rematch_every < 1 or self.samples < 10 or not 0 <= self.tol < 1:
+            raise ValueError("steps must be >= 0, rematch_every >= 1, samples >= 10 and 0 <= tol < 1")
         if not (self.lr > 0 and self.max_distance > 0 and self.prior >= 0):
             raise ValueError("lr and max_distance must be > 0 and prior >= 0")
 
@@ -95,9 +101,12 @@ def refine_pose(body, params, vertices: np.ndarray, faces: np.ndarray, scale: fl
 
     before = dist()
     pairs = None
+    last = None  # the loss at the previous renewal
+    done = 0
     for step in range(cfg.steps):
         v = verts()
-        if pairs is None or step % cfg.rematch_every == 0:
+        renew = pairs is None or step % cfg.rematch_every == 0
+        if renew:
             with torch.no_grad():
                 full = verts(subset=False).numpy().astype(np.float64)
             bn = vertex_normals(full, body.faces)
@@ -113,13 +122,20 @@ def refine_pose(body, params, vertices: np.ndarray, faces: np.ndarray, scale: fl
         i_m, j_b, i_b, j_m = pairs
         e = ((v[j_b] - mv_t[i_m]) ** 2).sum(1).mean() + ((v[i_b] - mv_t[j_m]) ** 2).sum(1).mean()
         loss = e + cfg.prior * ((rv - rv0) ** 2).sum()
+        if renew:
+            now = float(loss.detach())
+            # |change|: the loss can rise for a while (Adam's first steps overshoot a bent knee)
+            if cfg.tol > 0 and last is not None and abs(last - now) < cfg.tol * last:
+                break
+            last = now
+        done = step + 1
         opt.zero_grad()
         loss.backward()
         opt.step()
     after = dist()
     out = replace(params, bone_rotvecs={n: [float(x) for x in rv[i].detach()] for i, n in enumerate(names)})
     change = np.degrees(np.linalg.norm((rv.detach() - rv0).numpy(), axis=1))
-    stats = {"refine_steps": cfg.steps, "mesh_to_body_mm_before": round(1000 * before, 2),
+    stats = {"refine_steps": done, "mesh_to_body_mm_before": round(1000 * before, 2),
              "mesh_to_body_mm_after": round(1000 * after, 2), "largest_bone_change_deg": round(float(change.max()), 1),
              "refine_seconds": round(time.perf_counter() - t0, 3)}
     log.info("refine: %s", stats)

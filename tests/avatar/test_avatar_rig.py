@@ -92,3 +92,26 @@ def test_named_and_file_poses(tmp_path, body):
         load_pose(p, names)
     with pytest.raises(ConfigError, match="unknown pose 'cartwheel'"):
         load_pose("cartwheel", names)
+
+
+def test_pose_refit_recovers_a_bent_knee_and_stops_when_flat(body):
+    """refine_pose turns the bones so that the body lies in a surface: the photo fit's knee bent
+    0.35 rad too far is straightened back onto the true body's mesh (10.3 -> 0.9 mm). Stopping
+    once the loss is flat (tol) takes fewer steps than the full 120 (100 here) and ends within
+    0.5 mm of the full run."""
+    from dataclasses import replace
+
+    from phorhum_cli.avatar.refine import RefineConfig, refine_pose
+
+    truth = body.mesh(PHOTO)
+    bent = dict(PHOTO.bone_rotvecs, **{"lowerleg01.L": [0.65, 0.0, 0.0]})
+    start = replace(PHOTO, bone_rotvecs=bent)
+    full, st_full = refine_pose(body, start, truth, body.faces, 1.0, RefineConfig(tol=0.0))
+    early, st = refine_pose(body, start, truth, body.faces, 1.0, RefineConfig())
+    assert st_full["refine_steps"] == 120 and st["refine_steps"] < 120
+    assert st_full["mesh_to_body_mm_after"] < 0.4 * st_full["mesh_to_body_mm_before"], st_full
+    assert st["mesh_to_body_mm_after"] < st_full["mesh_to_body_mm_after"] + 0.5, (st, st_full)
+    # the knee comes back most of the way from 0.65 toward the true 0.3 (the pull toward the
+    # photo fit holds it at ~0.40 after 120 steps), and the early stop ends where the full run does
+    knee, knee_full = early.bone_rotvecs["lowerleg01.L"][0], full.bone_rotvecs["lowerleg01.L"][0]
+    assert abs(knee_full - 0.3) < 0.15 and abs(knee - knee_full) < 0.03, (knee, knee_full)
