@@ -26,6 +26,19 @@ class Hits:
     t: np.ndarray
 
 
+PARALLEL_MIN_RAYS = 50_000
+"""Ray batches are split over the cores only when each thread gets at least this many rays."""
+
+
+def _cores() -> int:
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
 class RayCaster:
     """Intersector over one triangle mesh: vertices (V, 3) float, faces (F, 3) int."""
 
@@ -51,7 +64,20 @@ class RayCaster:
         """Return the nearest hit of each ray: origins, dirs (N, 3) -> :class:`Hits`."""
         if self._scene is None:
             return self._first_hits_trimesh(origins, dirs)
-        r = self._scene.run((origins - self.shift).astype(np.float32), np.asarray(dirs, dtype=np.float32), output=1)
+        o = (np.asarray(origins, np.float64) - self.shift).astype(np.float32)
+        d = np.asarray(dirs, dtype=np.float32)
+        threads = min(_cores(), len(o) // PARALLEL_MIN_RAYS)
+        if threads >= 2:
+            # embreex traces a batch on one thread and releases the GIL meanwhile: split it
+            # (600k rays of the README photo's bake: 0.42 s on 2 threads vs 0.80 s on one)
+            parts = np.array_split(np.arange(len(o)), threads)
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(threads) as ex:
+                rs = list(ex.map(lambda i: self._scene.run(o[i], d[i], output=1), parts))
+            r = {k: np.concatenate([x[k] for x in rs]) for k in ("primID", "geomID", "u", "v", "tfar")}
+        else:
+            r = self._scene.run(o, d, output=1)
         face = r["primID"].astype(np.int64)
         hit = (r["geomID"] >= 0) & (face >= 0)
         face[~hit] = -1

@@ -337,7 +337,7 @@ class PhotoAlbedo:
 
             pts = self.vertices[sel]
             k = min(cfg.match_neighbours, len(pts))
-            _, nb = cKDTree(pts).query(pts[:: max(1, len(pts) // 4000)], k=k, workers=1)
+            _, nb = cKDTree(pts).query(pts[:: max(1, len(pts) // 4000)], k=k, workers=-1)
             regional = r[nb.reshape(-1, k)].mean(1)
             scale *= max(1.0, float(np.percentile(regional / scale, cfg.ceiling_percentile)))
         return scale
@@ -362,12 +362,12 @@ class PhotoAlbedo:
         g = np.empty((len(anchors), 3), np.float32)
         step = max(1, 2_000_000 // k)  # bounded memory: (step, k) neighbours at a time
         for i in range(0, len(anchors), step):
-            _, nb = tree.query(anchors[i:i + step], k=k, workers=1)
+            _, nb = tree.query(anchors[i:i + step], k=k, workers=-1)
             nb = nb.reshape(-1, k)  # (n, k)
             wt = wc[nb]  # (n, k)
             g[i:i + step] = np.einsum("vk,vkc->vc", wt, rho[nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
         if stride > 1:  # log-gains of the 4 nearest anchors, inverse-distance weighted
-            dist, nb = cKDTree(anchors).query(self.vertices, k=min(4, len(anchors)), workers=1)
+            dist, nb = cKDTree(anchors).query(self.vertices, k=min(4, len(anchors)), workers=-1)
             dist, nb = dist.reshape(V, -1), nb.reshape(V, -1)
             iw = 1.0 / np.maximum(dist, 1e-5)
             g = np.einsum("vk,vkc->vc", iw / iw.sum(1, keepdims=True), g[nb]).astype(np.float32)
@@ -393,7 +393,7 @@ class PhotoAlbedo:
         default: interpolated from the 4 nearest vertices.
         """
         p = np.asarray(points, np.float64)
-        dist, nb = self.tree.query(p, k=min(4, len(self.vertices)), workers=1)
+        dist, nb = self.tree.query(p, k=min(4, len(self.vertices)), workers=-1)
         dist, nb = dist.reshape(len(p), -1), nb.reshape(len(p), -1)
         iw = 1.0 / np.maximum(dist, 1e-5)
         iw /= iw.sum(1, keepdims=True)  # (N, k)
