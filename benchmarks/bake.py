@@ -1,11 +1,12 @@
-"""Bake before and after issue 17 on one reconstruction: CPU seconds per step and a picture.
+"""Bake at the steps of issue 17 on one reconstruction: CPU seconds per step and a picture.
 
     python benchmarks/bake.py RESULT_DIR [--picture examples/pictures/bake_speed.png]
 
 RESULT_DIR: a `phorhum reconstruct` folder (surface.npz, input.png, body.json for a body-prior
 network). Bakes its network albedo at 2048² twice: vertex clustering to 40k faces with texels
-queried on a 1024² grid (the old settings), and quadric decimation to 10k faces with a 512²
-query grid (now); both with this tree's rasteriser. Prints, per variant, faces, texel queries,
+queried on a 1024² grid (the first settings), quadric decimation to 10k faces with a 512²
+query grid unwrapped as one xatlas mesh (the second), and the same unwrapped as 8 bands that
+xatlas segments in parallel (now); all with this tree's rasteriser. Prints, per variant, faces, texel queries,
 the seconds of each step, user + system seconds of the whole bake, and how far front and back
 renders of the textured mesh lie from renders of the full mesh's vertex albedo (8-bit levels:
 mean, 99.9th percentile, max; a seam or hole would show in the last two). The picture: per row
@@ -69,13 +70,17 @@ def main() -> None:
         img, m = render_mesh(V if side == "front" else turn_around(V, centre), F, alb, 512, 512)
         img[~m] = 1.0
         ref[side] = (img, m)
-    variants = {"before: clustering to 40k faces, 1024x1024 queries": (A.cluster_decimate, 40000, 1024),
-                "now: quadric to 10k faces, 512x512 queries": (A.quadric_decimate, 10000, 512)}
+    import functools
+
+    variants = {"first: clustering to 40k faces, 1024x1024 queries": (A.cluster_decimate, 40000, 1024, 1),
+                "second: quadric to 10k faces, 512x512 queries": (A.quadric_decimate, 10000, 512, 1),
+                "now: the same, unwrapped as 8 bands": (A.quadric_decimate, 10000, 512, None)}
     rows = []
-    decimate = B.quadric_decimate
+    decimate, unwrap = B.quadric_decimate, B.unwrap
     try:
-        for name, (dec, faces, qs) in variants.items():
+        for name, (dec, faces, qs, parts) in variants.items():
             B.quadric_decimate = dec  # what bake_albedo decimates with
+            B.unwrap = functools.partial(A.unwrap, parts=parts)  # and unwraps with (None: the default bands)
             t, w = cpu(), time.perf_counter()
             bk = B.bake_albedo(V, F, size=2048, albedo_fn=fn, vertex_albedo=alb, normals=nrm, max_faces=faces,
                                query_size=qs)
@@ -94,7 +99,7 @@ def main() -> None:
                   f"system; renders vs vertex albedo (levels, mean / p99.9 / max): {'; '.join(errs)}", flush=True)
             rows.append((name, np.concatenate(pics, 1), cv2.resize(bk.texture, (512, 512), interpolation=cv2.INTER_AREA)))
     finally:
-        B.quadric_decimate = decimate
+        B.quadric_decimate, B.unwrap = decimate, unwrap
     if args.picture:
         pic = np.concatenate([np.concatenate([r[1], r[2]], 1) for r in rows], 0)
         for i, r in enumerate(rows):

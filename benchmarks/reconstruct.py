@@ -8,8 +8,9 @@ at a previous version, measured in one run; prints Markdown tables (see README).
 1. fp32 matmul peak of this process (2048^2 matmuls, torch's thread count).
 2. Whole processes, for this tree and for ``--baseline`` (a git revision, checked out into a
    temporary worktree and run from there with the same virtual environment): ``--runs`` runs of
-   ``phorhum reconstruct IMAGE`` untextured and with ``--texture``; median wall, user and system
-   seconds (from ``wait4``), minor page faults.
+   ``phorhum reconstruct IMAGE`` untextured and with ``--texture``, interleaved (run 1 of every
+   version and mode, then run 2, ...); median wall, user and system seconds (from ``wait4``),
+   minor page faults, and each cell's min - max wall.
 3. One in-process run per version with ``--texture`` whose stages (detect, fit, encode, octree,
    colour, previews, photo albedo, light fit, avatar rig, bake, the rest = loading and writing)
    are timed with
@@ -170,11 +171,6 @@ def worktree(rev: str) -> Path:
     return path
 
 
-def median_runs(root: Path, image: str, args: list[str], runs: int) -> dict:
-    rs = [whole_process(root, image, args) for _ in range(runs)]
-    return {k: statistics.median(r[k] for r in rs) for k in rs[0]}
-
-
 # ------------------------------------------------------------------------ random-weight nets
 def presets_table(presets: list[str], peak: float) -> None:
     """Per preset, random weights: parameters, encode, one 64^3 no-grad batch and its GFLOP/s,
@@ -234,11 +230,19 @@ def main() -> None:
     versions = [("now", ROOT)]
     if args.baseline != "none":
         versions.insert(0, (f"before ({args.baseline})", worktree(args.baseline)))
-    whole, st = {}, {}
+    whole, st, spread = {}, {}, {}
     try:
-        for name, root in versions:
+        # interleaved (run 1 of each version and mode, then run 2, ...): this machine's speed
+        # drifts by tens of percent over minutes, which all-before-then-all-after turns into a bias
+        runs = {(name, tex): [] for name, _ in versions for tex in (False, True)}
+        for _ in range(args.runs):
             for tex in (False, True):
-                whole[name, tex] = median_runs(root, image, cli_args + (["--texture"] if tex else []), args.runs)
+                for name, root in versions:
+                    runs[name, tex].append(whole_process(root, image, cli_args + (["--texture"] if tex else [])))
+        for key, rs in runs.items():
+            whole[key] = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
+            spread[key] = (min(r["wall"] for r in rs), max(r["wall"] for r in rs))
+        for name, root in versions:
             out = Path(tempfile.mkdtemp(prefix="phorhum-bench-")) / "stages.json"
             subprocess.run([sys.executable, str(ROOT / "benchmarks" / "reconstruct.py"), "--image", image,
                             "--cli-args", args.cli_args, "--stages-json", str(out)], cwd=root, env=_env(root),
@@ -264,6 +268,8 @@ def main() -> None:
         n0, n1 = versions[0][0], versions[1][0]
         print(f"| speed-up | {whole[n0, False]['wall'] / whole[n1, False]['wall']:.2f}x | | | | "
               f"{whole[n0, True]['wall'] / whole[n1, True]['wall']:.2f}x | | | |")
+    print("\nRun-to-run wall seconds (min - max; runs interleaved): " + "; ".join(
+        f"{name} {'--texture' if tex else 'untextured'} {lo:.1f} - {hi:.1f}" for (name, tex), (lo, hi) in spread.items()))
 
     print("\nStages of one in-process run with `--texture` (wall / user / system seconds):\n")
     print("| stage | " + " | ".join(name for name, _ in versions) + (" | wall ratio |" if len(versions) == 2 else " |"))
