@@ -47,7 +47,10 @@ def main() -> None:
     body = body_sdf_of_result(R) if model.cfg.prior == "body" else None
     fn = B.model_albedo_fn(model, load_image(R / "input.png"), "cpu", body)
     s = np.load(R / "surface.npz")
-    V, F, alb, nrm = s["vertices"], s["faces"], s["albedo"], s["normals"]
+    # the network's vertex albedo: what the network bake below should reproduce (``albedo`` is
+    # the photo albedo in results since issue 16)
+    V, F, nrm = s["vertices"], s["faces"], s["normals"]
+    alb = s["albedo_network"] if "albedo_network" in s.files else s["albedo"]
     centre = 0.5 * (V.min(0) + V.max(0))
 
     def cpu() -> float:
