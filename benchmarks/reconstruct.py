@@ -213,6 +213,7 @@ def main() -> None:
     ap.add_argument("--image", default="examples/pifu_ryota.png")
     ap.add_argument("--runs", type=int, default=3, help="whole-process runs per version and mode (median)")
     ap.add_argument("--baseline", default=BASELINE, help="git revision to compare with, or 'none'")
+    ap.add_argument("--stage-runs", type=int, default=1, help="in-process stage runs per version (median per stage)")
     ap.add_argument("--presets", default="", help="also the random-weight table for these presets (e.g. small,paper)")
     ap.add_argument("--cli-args", default="", help="extra arguments for every `phorhum reconstruct` (e.g. '--albedo network')")
     ap.add_argument("--stages-json", default=None, help=argparse.SUPPRESS)  # internal: one in-process stage run
@@ -242,12 +243,18 @@ def main() -> None:
         for key, rs in runs.items():
             whole[key] = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
             spread[key] = (min(r["wall"] for r in rs), max(r["wall"] for r in rs))
-        for name, root in versions:
-            out = Path(tempfile.mkdtemp(prefix="phorhum-bench-")) / "stages.json"
-            subprocess.run([sys.executable, str(ROOT / "benchmarks" / "reconstruct.py"), "--image", image,
-                            "--cli-args", args.cli_args, "--stages-json", str(out)], cwd=root, env=_env(root),
-                           check=True, stdout=subprocess.DEVNULL)
-            st[name] = json.loads(out.read_text())
+        stage_runs = {name: [] for name, _ in versions}
+        for _ in range(args.stage_runs):  # interleaved too; per stage the median of each column
+            for name, root in versions:
+                out = Path(tempfile.mkdtemp(prefix="phorhum-bench-")) / "stages.json"
+                subprocess.run([sys.executable, str(ROOT / "benchmarks" / "reconstruct.py"), "--image", image,
+                                "--cli-args", args.cli_args, "--stages-json", str(out)], cwd=root, env=_env(root),
+                               check=True, stdout=subprocess.DEVNULL)
+                stage_runs[name].append(json.loads(out.read_text()))
+        for name, rs in stage_runs.items():
+            st[name] = dict(rs[len(rs) // 2])
+            st[name]["stages"] = {row: [statistics.median(r["stages"][row][i] for r in rs) for i in range(3)]
+                                  for row in rs[0]["stages"]}
     finally:
         for name, root in versions:
             if root != ROOT:
@@ -271,7 +278,8 @@ def main() -> None:
     print("\nRun-to-run wall seconds (min - max; runs interleaved): " + "; ".join(
         f"{name} {'--texture' if tex else 'untextured'} {lo:.1f} - {hi:.1f}" for (name, tex), (lo, hi) in spread.items()))
 
-    print("\nStages of one in-process run with `--texture` (wall / user / system seconds):\n")
+    print(f"\nStages of in-process runs with `--texture` (wall / user / system seconds, median of "
+          f"{args.stage_runs} per stage):\n")
     print("| stage | " + " | ".join(name for name, _ in versions) + (" | wall ratio |" if len(versions) == 2 else " |"))
     print("|---|" + "---|" * len(versions) + ("---|" if len(versions) == 2 else ""))
     for row in ROWS:
