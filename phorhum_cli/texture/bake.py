@@ -158,9 +158,15 @@ def write_textured(baked: BakedMesh, out_dir: Path, stem: str = "mesh_textured",
     mesh = to_textured_trimesh(baked, texture, transform)
     tmp = Path(mkdtemp(prefix=f".{stem}.", dir=out_dir))
     try:
-        (tmp / f"{stem}.glb").write_bytes(mesh.export(file_type="glb"))
-        text, files = trimesh.exchange.obj.export_obj(mesh, include_texture=True, return_texture=True,
-                                                      mtl_name=f"{stem}.mtl")
+        # The two exports each PNG-encode the 2048² atlas (~1.2 s of zlib, which releases the
+        # GIL): run them side by side, the GLB from its own copy (trimesh caches per mesh)
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(1) as ex:
+            glb = ex.submit(mesh.copy().export, file_type="glb")
+            text, files = trimesh.exchange.obj.export_obj(mesh, include_texture=True, return_texture=True,
+                                                          mtl_name=f"{stem}.mtl")
+            (tmp / f"{stem}.glb").write_bytes(glb.result())
         (tmp / f"{stem}.obj").write_text(text)
         png = None
         for name, data in files.items():
