@@ -1,7 +1,8 @@
 """Render a triangle mesh's per-vertex values under the phorhum camera by ray casting.
 
 Embree (through :class:`~phorhum_cli.render.raycast.RayCaster`) finds the first hit of every
-pixel ray; values are interpolated barycentrically. Used for reconstruction previews and evaluation renders; no GL.
+pixel ray; values are interpolated barycentrically. Used for reconstruction previews and
+evaluation renders; no GL.
 """
 from __future__ import annotations
 
