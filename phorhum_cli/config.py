@@ -89,6 +89,9 @@ class ModelConfig:
     """Prior ``body``: bound (m) of f's SDF residual, r * tanh(f / r). Clothing and hair lie
     within ~20 cm of the body; the bound keeps every point farther than that outside (no
     floaters behind or beside the person, whatever f does far from its training samples)."""
+    body_carve: float = 0.0
+    """Prior ``body``: bound (m) of how far f may carve *into* the fitted body (f > 0);
+    0: the same bound as ``body_residual``. See :func:`phorhum_cli.model.fields.bound_residual`."""
     input_matte: bool = True
     """The network sees the person on a white background: training replaces the render's
     background using its mask, and ``reconstruct`` mattes the photo with the detector's
@@ -102,6 +105,8 @@ class ModelConfig:
                "dec_channels may have at most len(enc_channels) - 1 layers")
         _check(self.mlp_depth >= 2, "mlp_depth must be >= 2")
         _check(self.illum_dim > 0 and self.feature_dim > 0, "illum_dim and feature_dim must be > 0")
+        _check(self.body_residual > 0 and 0 <= self.body_carve <= self.body_residual,
+               f"body_carve {self.body_carve} must lie in [0, body_residual = {self.body_residual}]")
         _check(self.prior in PRIORS, f"prior {self.prior!r} is not one of {', '.join(PRIORS)}")
         _check(self.feature_interp in FEATURE_INTERPS,
                f"feature_interp {self.feature_interp!r} is not one of {', '.join(FEATURE_INTERPS)}")

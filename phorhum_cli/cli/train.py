@@ -14,20 +14,23 @@ def register(app: typer.Typer) -> None:
     app.command("train")(train)
 
 
-def _parse_sets(items: List[str]) -> dict:
-    """--set key=value pairs -> TrainConfig changes, typed by the field's default."""
+def _parse_sets(items: List[str], cls=None, flag: str = "--set") -> dict:
+    """``flag`` key=value pairs -> changes of the dataclass ``cls`` (default TrainConfig), typed by
+    the field's default."""
     import dataclasses
 
     from ..errors import ConfigError
     from ..train.config import TrainConfig
 
-    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    cls = cls or TrainConfig
+    fields = {f.name: f for f in dataclasses.fields(cls)
+              if isinstance(f.default, (bool, int, float, str))}
     out = {}
     for item in items:
         key, sep, raw = item.partition("=")
         if not sep or key not in fields:
-            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of {', '.join(sorted(fields))}")
-        default = getattr(TrainConfig(), key)
+            raise ConfigError(f"{flag} {item!r}: expected FIELD=VALUE with FIELD one of {', '.join(sorted(fields))}")
+        default = fields[key].default
         try:
             if isinstance(default, bool):
                 if raw.lower() not in ("true", "false", "1", "0"):
@@ -36,7 +39,7 @@ def _parse_sets(items: List[str]) -> dict:
             else:
                 val = type(default)(raw)
         except ValueError:
-            raise ConfigError(f"--set {item!r}: {raw!r} is not a valid {type(default).__name__}") from None
+            raise ConfigError(f"{flag} {item!r}: {raw!r} is not a valid {type(default).__name__}") from None
         out[key] = val
     return out
 
@@ -57,6 +60,7 @@ def train(
     init: Optional[Path] = typer.Option(None, "--init", exists=True, dir_okay=False, help="Start from these weights (.safetensors) instead of a fresh network."),
     lr: Optional[float] = typer.Option(None, "--lr", help="Initial learning rate (default: the preset's)."),
     set_: Optional[List[str]] = typer.Option(None, "--set", help="Override any TrainConfig field, e.g. --set g1_ramp_steps=3000 --set lr_decay_steps=5000 (repeatable)."),
+    model_set: Optional[List[str]] = typer.Option(None, "--model-set", help="Override a scalar ModelConfig field of a new run, e.g. --model-set body_carve=0.03 (repeatable; a resumed run keeps its model)."),
     threads: int = typer.Option(0, "--threads", min=0, help="CPU threads of torch per process (0 = torch's default; on a busy machine 1 is often fastest)."),
 ) -> None:
     """Train on DIR, writing RUN/last.safetensors (use with --checkpoint), RUN/log.csv and RUN/val/."""
@@ -89,6 +93,11 @@ def train(
         model_cfg, train_cfg = saved[0], saved[1].replace(**changes)
     else:
         model_cfg, train_cfg = ModelConfig.preset(config), TrainConfig.preset(config).replace(**changes)
+        model_changes = _parse_sets(model_set or [], ModelConfig, "--model-set")
+        if model_changes:
+            import dataclasses
+
+            model_cfg = dataclasses.replace(model_cfg, **model_changes)
     dev = resolve_device(device)
 
     if rank != 0:

@@ -51,6 +51,18 @@ def body_inputs(body: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
     return torch.cat([10.0 * body[:, :1], body[:, 1:4], positional_encoding(body[:, 4:7], cfg.body_pe_freqs)], dim=-1)
 
 
+def bound_residual(res: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
+    """f's raw SDF residual (N,) -> bounded (N,): r tanh(f / r) with r = ``body_residual`` where
+    f grows the body (f < 0: clothing, hair), c tanh(f / c) with c = ``body_carve`` where it
+    carves into it (f > 0). Both have slope 1 at 0, so the bound is C1 and changes nothing for
+    small residuals; with c < r the network cannot remove more than c of the fitted body."""
+    r = cfg.body_residual
+    c = cfg.body_carve or r
+    if c == r:
+        return r * torch.tanh(res / r)
+    return torch.where(res > 0, c * torch.tanh(res / c), r * torch.tanh(res / r))
+
+
 class ImplicitField(nn.Module):
     """f: (features (N, C), normalised points (N, 3)) -> (sdf (N,), albedo (N, 3)).
 
@@ -108,8 +120,7 @@ class ImplicitField(nn.Module):
         res = o[:, 0]
         if self.cfg.prior == "body":
             prior = body[:, 0]  # signed distance to the fitted body (m)
-            r = self.cfg.body_residual
-            res = r * torch.tanh(res / r)
+            res = bound_residual(res, self.cfg)
         else:
             q = (x_metric - center) / self.axes
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
@@ -156,8 +167,7 @@ class ImplicitField(nn.Module):
             res = o[:, 0]
             if self.cfg.prior == "body":
                 prior = body[s:e, 0]
-                r = self.cfg.body_residual
-                res = r * torch.tanh(res / r)
+                res = bound_residual(res, self.cfg)
             else:
                 q = (x_metric[s:e] - center) / self.axes
                 prior = (q.norm(dim=-1) - 1.0) * self.axes.min()

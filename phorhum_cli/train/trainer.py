@@ -134,8 +134,11 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
 
             from ..model.phorhum import grow_from
 
+            # The prior and its bounds may change (same tensors or grown ones), nothing else.
             same_but_prior = dataclasses.replace(model.cfg, name=model_cfg.name, prior=model_cfg.prior,
-                                                 body_pe_freqs=model_cfg.body_pe_freqs) == model_cfg
+                                                 body_pe_freqs=model_cfg.body_pe_freqs,
+                                                 body_residual=model_cfg.body_residual,
+                                                 body_carve=model_cfg.body_carve) == model_cfg
             if not same_but_prior:
                 raise ConfigError(f"--init {init} has model preset {model.cfg.name!r}, the run uses "
                                   f"{model_cfg.name!r}; pass a matching --config")

@@ -80,3 +80,22 @@ def test_body_prior_checkpoint_round_trip(tmp_path):
     tiny = dataclasses.replace(ModelConfig.tiny(), prior="body")
     save_model(build_model(tiny), tmp_path / "b.safetensors")
     assert load_model(tmp_path / "b.safetensors").cfg == tiny
+
+
+def test_carve_bound_limits_only_carving():
+    """body_carve bounds f where it removes body (f > 0) and leaves growth (f < 0) at
+    body_residual; both branches have slope 1 at 0 (C1), and 0 keeps the symmetric bound."""
+    from phorhum_cli.model.fields import bound_residual
+
+    f = torch.linspace(-1.0, 1.0, 2001, dtype=torch.float64)
+    sym = bound_residual(f, ModelConfig.small_body())
+    assert torch.allclose(sym, 0.2 * torch.tanh(f / 0.2))
+    cfg = dataclasses.replace(ModelConfig.small_body(), body_carve=0.03)
+    b = bound_residual(f, cfg)
+    assert 0.0299 < float(b.max()) <= 0.03  # carving saturates at 3 cm
+    assert float(b.min()) < -0.199  # growth keeps its 20 cm
+    assert torch.equal(b[f <= 0], sym[f <= 0])
+    small = f.abs() < 1e-3
+    assert float((b[small] - f[small]).abs().max()) < 1e-6  # ~identity near 0: f^3 / (3 c^2) = 3.7e-7 m at 1 mm
+    g = torch.diff(b) / torch.diff(f)
+    assert float(g.max()) <= 1.0 + 1e-6 and float((g[999] - g[1000]).abs()) < 1e-3  # no kink at 0

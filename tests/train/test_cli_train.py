@@ -19,11 +19,12 @@ def run(*args):
 def test_train_command_runs_and_resumes(sphere_data, tmp_path):
     out = tmp_path / "run"
     r = run("train", "--data", sphere_data, "--out", out, "--config", "tiny", "--steps", "4",
-            "--checkpoint-every", "2", "--val-every", "4", "--workers", "0", "--device", "cpu")
+            "--checkpoint-every", "2", "--val-every", "4", "--workers", "0", "--device", "cpu",
+            "--model-set", "body_carve=0.05")
     assert r.returncode == 0, r.stderr
     assert "1 - SSIM" in r.stderr  # the log says which perceptual loss ran
     model = load_model(out / "last.safetensors")  # inference loads the trainer's weights
-    assert model.cfg.name == "tiny"
+    assert model.cfg.name == "tiny" and model.cfg.body_carve == 0.05  # --model-set is saved
     assert (out / "val" / "step-0000004.png").is_file()
     # a second run into the same folder needs --resume; with it, the saved tiny config is kept
     r = run("train", "--data", sphere_data, "--out", out, "--steps", "6")
@@ -41,6 +42,10 @@ def test_train_command_rejects_bad_arguments(sphere_data, tmp_path):
     assert r.returncode == 2 and "preset" in r.stderr
     r = run("train", "--data", sphere_data, "--out", tmp_path / "z", "--config", "tiny", "--batch-size", "0")
     assert r.returncode == 2 and "batch_size" in r.stderr
+    r = run("train", "--data", sphere_data, "--out", tmp_path / "v", "--config", "tiny", "--model-set", "body_carve=0.5")
+    assert r.returncode == 2 and "body_carve" in r.stderr and "Traceback" not in r.stderr
+    r = run("train", "--data", sphere_data, "--out", tmp_path / "u", "--config", "tiny", "--model-set", "widht=3")
+    assert r.returncode == 2 and "--model-set" in r.stderr and "mlp_width" in r.stderr
     bad = tmp_path / "vgg.pth"
     bad.write_bytes(b"not weights")
     r = run("train", "--data", sphere_data, "--out", tmp_path / "w", "--config", "tiny", "--vgg-weights", bad)
