@@ -103,8 +103,13 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
 
     prior = None
     if body is not None and model.cfg.prior == "body":
-        # sdf = d_body + r tanh(f / r): no surface farther than r from the body
-        prior = Prior(body.distance, model.cfg.body_residual * abs(model.field.residual_scale))
+        # sdf = d_body + s * bound(f) with bound(f) in [-r, c] (fields.bound_residual): no surface
+        # farther than r outside the body or than c inside it (for a residual scale s >= 0)
+        s = float(model.field.residual_scale)
+        grow, carve = model.cfg.body_residual, model.cfg.body_carve or model.cfg.body_residual
+        if s < 0:
+            grow, carve = carve, grow
+        prior = Prior(body.distance, abs(s) * grow, abs(s) * carve)
     mesh = extract_mesh(sdf, mesh_cfg, progress=progress, prior=prior)
     mesh.vertices, mesh.faces = drop_floaters(mesh.vertices, mesh.faces, body=body)
     t2 = time.perf_counter()

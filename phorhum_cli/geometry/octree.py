@@ -144,16 +144,20 @@ def _follow_surface(sdf: SdfFn, values: np.ndarray, known: np.ndarray, seeds: np
 
 @dataclass(frozen=True)
 class Prior:
-    """What is known about the SDF before querying it: |sdf(x) - distance(x)| <= reach
+    """What is known about the SDF before querying it: -reach <= sdf(x) - distance(x) <= reach_in
     everywhere, with ``distance`` 1-Lipschitz (the body prior: the fitted body's signed distance
-    and the residual bound r of r tanh(f / r)). A cell whose centre has |distance| above reach
-    plus half its diagonal holds no surface (the sign of the SDF is that of ``distance`` all
-    over it) and is never refined, whatever the learned field does there."""
+    and the bounds of f's residual, ``body_residual`` where it grows the body and ``body_carve``
+    where it carves into it). A cell whose centre lies farther than reach plus half its diagonal
+    outside, or farther than reach_in plus half its diagonal inside, holds no surface (the sign
+    of the SDF is that of ``distance`` all over it) and is never refined, whatever the learned
+    field does there."""
 
     distance: SdfFn
     """points (N, 3) float32 -> (N,) float32, 1-Lipschitz."""
     reach: float
-    """Bound (m) of |sdf - distance|."""
+    """Bound (m) of distance - sdf: how far outside ``distance``'s surface the SDF's may lie."""
+    reach_in: float | None = None
+    """Bound (m) of sdf - distance: how far inside it (None: ``reach``)."""
 
 
 def _drop_certain(refine: np.ndarray, lo: np.ndarray, step: np.ndarray, prior: Prior | None) -> int:
@@ -163,7 +167,9 @@ def _drop_certain(refine: np.ndarray, lo: np.ndarray, step: np.ndarray, prior: P
         return 0
     ci = np.argwhere(refine)  # (M, 3)
     d = prior.distance((lo + (ci + 0.5) * step).astype(np.float32))  # (M,) at the centres
-    empty = np.abs(d) > prior.reach + 0.5 * float(np.linalg.norm(step))
+    half = 0.5 * float(np.linalg.norm(step))
+    reach_in = prior.reach if prior.reach_in is None else prior.reach_in
+    empty = (d > prior.reach + half) | (d < -(reach_in + half))
     refine[tuple(ci[empty].T)] = False
     return len(ci)
 

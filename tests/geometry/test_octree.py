@@ -112,6 +112,37 @@ def test_body_band_prior_spares_queries_and_keeps_the_dense_mesh():
     assert banded.stats.queries < 0.9 * plain.stats.queries, (banded.stats.queries, plain.stats.queries)
 
 
+def _carved_field(p):
+    """As :func:`_residual_field`, with the residual bounded asymmetrically like ``body_carve``:
+    r = 0.2 where f grows the body, c = 0.04 where it carves, and deep inside (beyond 6 cm) f
+    pulls the field up to a few cm below zero, which only the inner bound proves empty."""
+    r, c = 0.2, 0.04
+    q = p - C
+    d_body = np.linalg.norm(q, axis=1) - 0.35
+    deep = 1.0 / (1.0 + np.exp((d_body + 0.06) / 0.01))
+    f = 0.03 * np.sin(9 * q[:, 0]) * np.cos(7 * q[:, 1]) + 2.0 * deep
+    res = np.where(f > 0, c * np.tanh(f / c), r * np.tanh(f / r))
+    return (d_body + res).astype(np.float32), d_body.astype(np.float32)
+
+
+def test_inner_bound_spares_the_inside_and_keeps_the_dense_mesh():
+    from phorhum_cli.geometry.octree import Prior
+
+    def body(p):
+        return np.clip(_carved_field(p)[1], -0.3, 0.3)
+
+    cfg = MeshConfig(resolution=128, coarse_resolution=16)
+    sym = extract_mesh(lambda p: _carved_field(p)[0], cfg, prior=Prior(body, 0.2))
+    asym = extract_mesh(lambda p: _carved_field(p)[0], cfg, prior=Prior(body, 0.2, 0.04))
+    for mesh in (sym, asym):
+        vals, vox = dense_grid(lambda p: _carved_field(p)[0], mesh.stats.bounds, 128)
+        v, f, _, _ = marching_cubes(vals, 0.0, spacing=(vox,) * 3)
+        assert len(mesh.vertices) == len(v) and len(mesh.faces) == len(f)
+        assert np.abs(mesh.vertices - (v + mesh.stats.bounds[0])).max() < 1e-5
+    # 100,082 vs 106,412 queries (108,909 without a prior): the deep inside is never refined
+    assert asym.stats.queries < 0.95 * sym.stats.queries, (asym.stats.queries, sym.stats.queries)
+
+
 def test_surface_following_completes_what_a_narrow_band_misses():
     """With no band at all the coarse levels still find the person, and following the surface
     at the finest level makes every cell of it exact: the dense mesh, at half the queries."""
