@@ -111,6 +111,11 @@ class ModelConfig:
         _check(self.feature_interp in FEATURE_INTERPS,
                f"feature_interp {self.feature_interp!r} is not one of {', '.join(FEATURE_INTERPS)}")
 
+    @property
+    def carve_bound(self) -> float:
+        """How far (m) f may carve into the body: ``body_carve``, or ``body_residual`` when 0."""
+        return self.body_carve or self.body_residual
+
     # presets -------------------------------------------------------------------------------
     @classmethod
     def tiny(cls) -> "ModelConfig":

@@ -106,7 +106,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         # sdf = d_body + s * bound(f) with bound(f) in [-r, c] (fields.bound_residual): no surface
         # farther than r outside the body or than c inside it (for a residual scale s >= 0)
         s = float(model.field.residual_scale)
-        grow, carve = model.cfg.body_residual, model.cfg.body_carve or model.cfg.body_residual
+        grow, carve = model.cfg.body_residual, model.cfg.carve_bound
         if s < 0:
             grow, carve = carve, grow
         prior = Prior(body.distance, abs(s) * grow, abs(s) * carve)

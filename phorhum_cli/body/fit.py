@@ -93,6 +93,12 @@ class FitConfig:
     """Knee flexion (rad) the straight-leg prior leaves free: relaxed and walking knees bend."""
     min_visibility: float = 0.5
     """Landmarks with a lower MediaPipe visibility are ignored."""
+    landmark_calibration: float = 1.0
+    """Share of ``landmarks.TORSO_AXIS_OFFSETS`` (the median offset of MediaPipe's hips,
+    shoulders, ankles and feet from Anny's keypoints) added to MediaPipe's landmarks before the
+    fit; 0 fits them as detected. Applied where MediaPipe runs (``photo.fit_crop``). On the 60
+    generated fit-set people: 2D keypoint error 11.4 -> 11.1 px (closer in 39 of 60), PA-MPJPE
+    52.2 -> 52.4 mm and Procrustes IoU 0.575 -> 0.574 (3D unchanged within noise)."""
     hypotheses: bool = True
     """Also fit with MediaPipe's left/right labels exchanged and keep the better fit."""
     kp_support: int = 64

@@ -26,6 +26,18 @@ BLAZE_OF_KEYPOINT = np.array([_BLAZE[k] for k in KEYPOINTS])
 MIN_VISIBLE = 6
 """Fewer confidently seen keypoints than this and the photo cannot be fitted."""
 
+TORSO_AXIS_OFFSETS: dict[str, float] = {
+    "left_hip": -0.03, "right_hip": -0.03, "left_shoulder": -0.01, "right_shoulder": -0.015,
+    "left_ankle": -0.025, "right_ankle": -0.025, "left_heel": -0.025, "right_heel": -0.03,
+    "left_big_toe": -0.03, "right_big_toe": -0.025}
+"""Systematic offset of MediaPipe's landmarks from Anny's keypoints, in torso lengths along the
+torso axis (hips -> shoulders, + = up), added to MediaPipe's positions by :func:`calibrate`.
+Medians of (true - MediaPipe) over 79 generated *training* examples of every view
+(``examples/landmark_bias.py data/train 30``): BlazePose's hip landmark sits 2-5 % of the torso
+above the hip joint Anny's regressor places, its ankles and feet 2-3 % above Anny's. Across the
+torso axis the medians are ~0 and are left alone. It is a difference in the two keypoint
+definitions, not in the renders, which is why it is applied to photos too."""
+
 
 @dataclass
 class Landmarks:
@@ -51,6 +63,25 @@ class Landmarks:
     def pixels(self) -> np.ndarray:
         """(K, 2) positions in crop pixels."""
         return (self.ndc + 1.0) * 0.5 * self.size
+
+
+def calibrate(lm: Landmarks, offsets: dict[str, float] = TORSO_AXIS_OFFSETS, scale: float = 1.0) -> Landmarks:
+    """``lm`` with each keypoint in ``offsets`` moved by ``scale * offset`` torso lengths along the
+    torso axis measured on the landmarks themselves (hip midpoint -> shoulder midpoint in the
+    crop). Unchanged when the four torso landmarks are not all seen or the torso has no length."""
+    i = KEYPOINTS.index
+    torso = [i(k) for k in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]
+    if scale == 0 or not offsets or bool((lm.visibility[torso] <= 0).any()):
+        return lm
+    px = lm.pixels()
+    up = 0.5 * (px[torso[0]] + px[torso[1]]) - 0.5 * (px[torso[2]] + px[torso[3]])  # (2,) px
+    length = float(np.linalg.norm(up))
+    if length < 1e-6:
+        return lm
+    ndc = lm.ndc.copy()
+    for k, o in offsets.items():
+        ndc[i(k)] += scale * o * up * (2.0 / lm.size)  # torso lengths -> px -> NDC
+    return Landmarks(ndc=ndc, visibility=lm.visibility, world=lm.world, mask=lm.mask, size=lm.size)
 
 
 def _swap_name(k: str) -> str:

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import OutputError
 from .fit import FitConfig, FitResult, fit_body
-from .landmarks import Landmarks, detect_landmarks
+from .landmarks import Landmarks, calibrate, detect_landmarks
 from .model import KEYPOINTS, AnnyBody, get_body
 
 log = logging.getLogger(__name__)
@@ -46,7 +46,7 @@ def fit_crop(body: AnnyBody, crop_rgb: np.ndarray, mask: np.ndarray | None = Non
              cfg: FitConfig = FitConfig(), progress=None) -> tuple[FitResult, Landmarks, float]:
     """Fit a body to a training-framed square crop; returns (fit, landmarks, landmark seconds)."""
     t0 = time.perf_counter()
-    lm = detect_landmarks(crop_rgb, name)
+    lm = calibrate(detect_landmarks(crop_rgb, name), scale=cfg.landmark_calibration)
     t_lm = time.perf_counter() - t0
     if mask is None:
         mask = lm.mask

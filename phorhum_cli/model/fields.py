@@ -57,7 +57,7 @@ def bound_residual(res: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
     carves into it (f > 0). Both have slope 1 at 0, so the bound is C1 and changes nothing for
     small residuals; with c < r the network cannot remove more than c of the fitted body."""
     r = cfg.body_residual
-    c = cfg.body_carve or r
+    c = cfg.carve_bound
     if c == r:
         return r * torch.tanh(res / r)
     return torch.where(res > 0, c * torch.tanh(res / c), r * torch.tanh(res / r))

@@ -1,0 +1,51 @@
+"""Calibrating MediaPipe's landmarks onto Anny's keypoint definitions (no MediaPipe, no Anny)."""
+from __future__ import annotations
+
+import numpy as np
+
+from phorhum_cli.body.landmarks import TORSO_AXIS_OFFSETS, Landmarks, calibrate
+from phorhum_cli.body.model import KEYPOINTS
+
+I = KEYPOINTS.index
+
+
+def _upright(tilt_deg: float = 0.0) -> Landmarks:
+    """A person whose torso is 200 px long (hips at y 300, shoulders at y 100 of a 512 crop),
+    turned ``tilt_deg`` in the image plane about the hip midpoint."""
+    K = len(KEYPOINTS)
+    px = np.full((K, 2), 256.0)
+    px[I("left_shoulder")], px[I("right_shoulder")] = (296, 100), (216, 100)
+    px[I("left_hip")], px[I("right_hip")] = (286, 300), (226, 300)
+    px[I("left_ankle")], px[I("right_ankle")] = (280, 480), (232, 480)
+    a = np.radians(tilt_deg)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    px = (px - (256, 300)) @ R.T + (256, 300)
+    return Landmarks(ndc=px / 256.0 - 1.0, visibility=np.ones(K), world=np.zeros((K, 3)), mask=None, size=512)
+
+
+def test_offsets_move_keypoints_along_the_torso_axis():
+    lm = _upright()
+    out = calibrate(lm)
+    d = out.pixels() - lm.pixels()  # (K, 2) px; image y grows downward
+    # hips offset -0.03 torso lengths (down): 0.03 * 200 px = 6 px toward larger y, none across
+    np.testing.assert_allclose(d[I("left_hip")], [0.0, 6.0], atol=1e-9)
+    np.testing.assert_allclose(d[I("right_ankle")], [0.0, 200 * -TORSO_AXIS_OFFSETS["right_ankle"]], atol=1e-9)
+    # keypoints without an offset (nose, wrists, knees) stay where MediaPipe put them
+    for k in ("nose", "left_wrist", "right_knee"):
+        assert np.abs(d[I(k)]).max() == 0.0
+    assert out.visibility is lm.visibility and out.size == 512
+    np.testing.assert_array_equal(lm.pixels()[I("left_hip")], [286, 300])  # input untouched
+
+
+def test_axis_follows_a_tilted_torso_and_scale_zero_is_identity():
+    lm = _upright(30.0)
+    d = calibrate(lm).pixels() - lm.pixels()
+    down = np.array([-np.sin(np.radians(30.0)), np.cos(np.radians(30.0))])  # the tilted "down"
+    np.testing.assert_allclose(d[I("left_hip")], 6.0 * down, atol=1e-9)
+    assert calibrate(lm, scale=0.0) is lm
+
+
+def test_unseen_torso_leaves_landmarks_alone():
+    lm = _upright()
+    lm.visibility[I("left_hip")] = 0.0
+    assert calibrate(lm) is lm
