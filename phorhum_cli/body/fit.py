@@ -77,6 +77,9 @@ class FitConfig:
     sil_sigma_px: float = 15.0
     """Scale (px at 512) beyond which a vertex outside the mask stops pulling harder."""
     w_pose: float = 0.02
+    elbow_offaxis: float = 1.0
+    """Pose-prior weight of the lower arms' y and z rotation (the elbow is a hinge: its
+    flexion is about x) relative to their x rotation."""
     w_hinge: float = 1.0
     w_upright: float = 0.5
     w_shape: float = 0.02
@@ -99,6 +102,15 @@ class FitConfig:
     fit; 0 fits them as detected. Applied where MediaPipe runs (``photo.fit_crop``). On the 60
     generated fit-set people: 2D keypoint error 11.4 -> 11.1 px (closer in 39 of 60), PA-MPJPE
     52.2 -> 52.4 mm and Procrustes IoU 0.575 -> 0.574 (3D unchanged within noise)."""
+    prior_pose: tuple[tuple[str, tuple[float, float, float]], ...] = (
+        ("upperarm01.L", (0.0, 0.3, 0.0)), ("upperarm01.R", (0.0, -0.3, 0.0)),
+        ("lowerarm01.L", (-0.25, 0.0, 0.0)), ("lowerarm01.R", (-0.25, 0.0, 0.0)))
+    """Rotation vectors (bone, (x, y, z)) the pose prior pulls toward and the fit starts from;
+    other bones are pulled toward Anny's rest pose (0); empty: everything toward the rest pose.
+    Anny's rest is an A-pose, arms 45 deg from the body: where the landmarks cannot show an
+    arm's abduction (its depth in a side view; a far arm MediaPipe cannot see) a prior centred
+    there spreads the arms into depth. Here the upper arms hang 0.3 rad lower and the elbows
+    bend 0.25 rad, a relaxed standing person."""
     hypotheses: bool = True
     """Also fit with MediaPipe's left/right labels exchanged and keep the better fit."""
     kp_support: int = 64
@@ -217,7 +229,9 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     # --- parameters ----------------------------------------------------------------------
     fixed_age = torch.full((B, 1), cfg.age, device=dev)
     phen_logit = torch.zeros(B, len(FIT_PHENOTYPES), device=dev, requires_grad=True)
-    bones = torch.zeros(B, len(FIT_BONES), 3, device=dev, requires_grad=True)
+    prior_rv = dict(cfg.prior_pose)
+    mu = torch.tensor([prior_rv.get(b, (0.0, 0.0, 0.0)) for b in FIT_BONES], dtype=torch.float32, device=dev)  # (J, 3)
+    bones = mu[None].repeat(B, 1, 1).requires_grad_(True)
     rot_delta = torch.zeros(B, 3, device=dev, requires_grad=True)
     R0 = torch.tensor(np.stack([_yaw_rotation(initial_yaw(h)) for h in hyps]), dtype=torch.float32, device=dev)
     trans = torch.zeros(B, 3, device=dev)
@@ -267,9 +281,10 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
         trans = (target - pel_model).clone()
     trans.requires_grad_(True)
 
-    wpose = torch.tensor([_BONE_PRIOR.get(b, 1.0) for b in FIT_BONES], device=dev)
+    wpose = torch.tensor([_BONE_PRIOR.get(b, 1.0) for b in FIT_BONES], device=dev)[:, None].repeat(1, 3)  # (J, 3)
     i_lowarm = [FIT_BONES.index("lowerarm01.L"), FIT_BONES.index("lowerarm01.R")]
     i_lowleg = [FIT_BONES.index("lowerleg01.L"), FIT_BONES.index("lowerleg01.R")]
+    wpose[i_lowarm, 1:] *= cfg.elbow_offaxis
 
     def energies(stage: int) -> dict[str, torch.Tensor]:
         kps, sv = run(trans)
@@ -306,7 +321,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             # altogether (dark trousers on a dark background) must not fold the body to fit it
             e["sil"] = cfg.w_sil * (dd ** 2 / (dd ** 2 + cfg.sil_sigma_px ** 2)).mean(1)
         if stage > 0:
-            e["pose"] = cfg.w_pose * (wpose[None, :, None] * bones ** 2).sum((1, 2))
+            e["pose"] = cfg.w_pose * (wpose[None] * (bones - mu) ** 2).sum((1, 2))
             hinge = F.relu(bones[:, i_lowarm, 0]) ** 2 + F.relu(-bones[:, i_lowleg, 0]) ** 2
             e["hinge"] = cfg.w_hinge * hinge.sum(1) * 10.0
             if cfg.w_knee > 0:

@@ -98,3 +98,26 @@ def test_real_photo_front_view_keeps_the_legs_straight(body):
     long = FitConfig(steps=(25, 60, 35))
     with_prior, without = knees(long), knees(replace(long, w_knee=0.0))
     assert max(with_prior) < 27.0 and max(without) > max(with_prior) + 5.0, (with_prior, without)
+
+
+def test_side_view_arms_hang_at_the_prior_not_in_depth(body):
+    """Seen from the side, an arm's abduction is depth: the landmarks cannot show it, and the far
+    arm's elbow and wrist are hidden (MediaPipe reports them with low visibility). The pose prior
+    decides, and it is centred on hanging arms (FitConfig.prior_pose), not on Anny's A-pose rest,
+    which spread both arms 0.3 rad too far into depth."""
+    from dataclasses import replace
+
+    pose = dict(POSE, **{"upperarm01.L": [0.0, 0.35, 0.0], "upperarm01.R": [0.0, -0.35, 0.0],
+                         "lowerarm01.L": [-0.3, 0.0, 0.0], "lowerarm01.R": [-0.3, 0.0, 0.0]})
+    true = BodyParams(PHEN, pose, _yaw(math.pi / 2), np.array([0.0, 0.1, 2.8]))  # left side to the camera
+    assert view_class(true.rotation, true.translation) == "side"
+    lm = _landmarks(body, true)
+    far = [KEYPOINTS.index(k) for k in ("right_elbow", "right_wrist")]
+    lm = Landmarks(ndc=lm.ndc, visibility=np.where(np.isin(np.arange(len(lm.visibility)), far), 0.1, lm.visibility),
+                   world=lm.world, mask=None, size=512)
+
+    def abduction_error(cfg):  # |fitted - true| arm-down angle of the hidden far arm (rad)
+        return abs(-fit_body(body, lm, None, cfg).params.bone_rotvecs["upperarm01.R"][1] - 0.35)
+
+    hanging, a_pose = abduction_error(FitConfig()), abduction_error(replace(FitConfig(), prior_pose=()))
+    assert hanging < 0.15 and a_pose > hanging + 0.1, (hanging, a_pose)
