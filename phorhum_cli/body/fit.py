@@ -77,9 +77,6 @@ class FitConfig:
     sil_sigma_px: float = 15.0
     """Scale (px at 512) beyond which a vertex outside the mask stops pulling harder."""
     w_pose: float = 0.02
-    elbow_offaxis: float = 1.0
-    """Pose-prior weight of the lower arms' y and z rotation (the elbow is a hinge: its
-    flexion is about x) relative to their x rotation."""
     w_hinge: float = 1.0
     w_upright: float = 0.5
     w_shape: float = 0.02
@@ -110,7 +107,10 @@ class FitConfig:
     Anny's rest is an A-pose, arms 45 deg from the body: where the landmarks cannot show an
     arm's abduction (its depth in a side view; a far arm MediaPipe cannot see) a prior centred
     there spreads the arms into depth. Here the upper arms hang 0.3 rad lower and the elbows
-    bend 0.25 rad, a relaxed standing person."""
+    bend 0.25 rad, a relaxed standing person. On the 60 generated fit-set people: side views'
+    arm-down error -0.13 +- 0.29 -> +0.01 +- 0.21 rad (mean +- rms), elbows too straight by
+    0.21 -> 0.10 rad, PA-MPJPE 52.7 -> 52.0 mm, Procrustes IoU 0.574 -> 0.578 (better in 37 of
+    60); arms 0.45 rad lower scored the same (52.0 mm, 0.580)."""
     hypotheses: bool = True
     """Also fit with MediaPipe's left/right labels exchanged and keep the better fit."""
     kp_support: int = 64
@@ -281,10 +281,9 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
         trans = (target - pel_model).clone()
     trans.requires_grad_(True)
 
-    wpose = torch.tensor([_BONE_PRIOR.get(b, 1.0) for b in FIT_BONES], device=dev)[:, None].repeat(1, 3)  # (J, 3)
+    wpose = torch.tensor([_BONE_PRIOR.get(b, 1.0) for b in FIT_BONES], device=dev)
     i_lowarm = [FIT_BONES.index("lowerarm01.L"), FIT_BONES.index("lowerarm01.R")]
     i_lowleg = [FIT_BONES.index("lowerleg01.L"), FIT_BONES.index("lowerleg01.R")]
-    wpose[i_lowarm, 1:] *= cfg.elbow_offaxis
 
     def energies(stage: int) -> dict[str, torch.Tensor]:
         kps, sv = run(trans)
@@ -321,7 +320,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             # altogether (dark trousers on a dark background) must not fold the body to fit it
             e["sil"] = cfg.w_sil * (dd ** 2 / (dd ** 2 + cfg.sil_sigma_px ** 2)).mean(1)
         if stage > 0:
-            e["pose"] = cfg.w_pose * (wpose[None] * (bones - mu) ** 2).sum((1, 2))
+            e["pose"] = cfg.w_pose * (wpose[None, :, None] * (bones - mu) ** 2).sum((1, 2))
             hinge = F.relu(bones[:, i_lowarm, 0]) ** 2 + F.relu(-bones[:, i_lowleg, 0]) ** 2
             e["hinge"] = cfg.w_hinge * hinge.sum(1) * 10.0
             if cfg.w_knee > 0:
