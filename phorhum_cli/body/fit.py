@@ -77,6 +77,12 @@ class FitConfig:
     sil_sigma_px: float = 15.0
     """Scale (px at 512) beyond which a vertex outside the mask stops pulling harder."""
     w_pose: float = 0.02
+    elbow_offaxis: float = 3.0
+    """Pose-prior weight of the lower arms' y and z rotation relative to their x rotation (the
+    elbow is a hinge: its flexion is about x). With 1, a raised arm bent 0.8 rad (tests/body/
+    test_fit.py's pose) reached its wrist by turning the forearm sideways instead of bending
+    it, and 1.2 % of the body's vertices stayed outside a mask dilated by 8 px (PA-MPJPE 28 mm);
+    with 3 none did (19 mm). On the fit set 3 and 10 scored within noise of 1."""
     w_hinge: float = 1.0
     w_upright: float = 0.5
     w_shape: float = 0.02
@@ -102,15 +108,15 @@ class FitConfig:
     prior_pose: tuple[tuple[str, tuple[float, float, float]], ...] = (
         ("upperarm01.L", (0.0, 0.3, 0.0)), ("upperarm01.R", (0.0, -0.3, 0.0)),
         ("lowerarm01.L", (-0.25, 0.0, 0.0)), ("lowerarm01.R", (-0.25, 0.0, 0.0)))
-    """Rotation vectors (bone, (x, y, z)) the pose prior pulls toward and the fit starts from;
-    other bones are pulled toward Anny's rest pose (0); empty: everything toward the rest pose.
+    """Rotation vectors (bone, (x, y, z)) the pose prior pulls toward (the fit starts at the rest
+    pose); other bones are pulled toward Anny's rest pose (0); empty: everything toward it.
     Anny's rest is an A-pose, arms 45 deg from the body: where the landmarks cannot show an
     arm's abduction (its depth in a side view; a far arm MediaPipe cannot see) a prior centred
     there spreads the arms into depth. Here the upper arms hang 0.3 rad lower and the elbows
     bend 0.25 rad, a relaxed standing person. On the 60 generated fit-set people: side views'
-    arm-down error -0.13 +- 0.29 -> +0.01 +- 0.21 rad (mean +- rms), elbows too straight by
-    0.21 -> 0.10 rad, PA-MPJPE 52.7 -> 52.0 mm, Procrustes IoU 0.574 -> 0.578 (better in 37 of
-    60); arms 0.45 rad lower scored the same (52.0 mm, 0.580)."""
+    arm-down error -0.13 +- 0.29 -> -0.01 +- 0.21 rad (mean +- rms), elbows too straight by
+    0.21 -> 0.11 rad, PA-MPJPE 52.7 -> 51.1 mm, Procrustes IoU 0.574 -> 0.583 (better in 38 of
+    60)."""
     hypotheses: bool = True
     """Also fit with MediaPipe's left/right labels exchanged and keep the better fit."""
     kp_support: int = 64
@@ -231,7 +237,10 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     phen_logit = torch.zeros(B, len(FIT_PHENOTYPES), device=dev, requires_grad=True)
     prior_rv = dict(cfg.prior_pose)
     mu = torch.tensor([prior_rv.get(b, (0.0, 0.0, 0.0)) for b in FIT_BONES], dtype=torch.float32, device=dev)  # (J, 3)
-    bones = mu[None].repeat(B, 1, 1).requires_grad_(True)
+    # the bones start at the rest pose, not at the prior's centre: started there, 80 iterations
+    # left a raised, bent arm short of its landmarks more often (fit set: PA-MPJPE 52.0 vs
+    # 51.1 mm, Procrustes IoU 0.578 vs 0.583; back views 55.5 vs 51.3 mm)
+    bones = torch.zeros(B, len(FIT_BONES), 3, device=dev, requires_grad=True)
     rot_delta = torch.zeros(B, 3, device=dev, requires_grad=True)
     R0 = torch.tensor(np.stack([_yaw_rotation(initial_yaw(h)) for h in hyps]), dtype=torch.float32, device=dev)
     trans = torch.zeros(B, 3, device=dev)
@@ -281,9 +290,10 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
         trans = (target - pel_model).clone()
     trans.requires_grad_(True)
 
-    wpose = torch.tensor([_BONE_PRIOR.get(b, 1.0) for b in FIT_BONES], device=dev)
+    wpose = torch.tensor([_BONE_PRIOR.get(b, 1.0) for b in FIT_BONES], device=dev)[:, None].repeat(1, 3)  # (J, 3)
     i_lowarm = [FIT_BONES.index("lowerarm01.L"), FIT_BONES.index("lowerarm01.R")]
     i_lowleg = [FIT_BONES.index("lowerleg01.L"), FIT_BONES.index("lowerleg01.R")]
+    wpose[i_lowarm, 1:] *= cfg.elbow_offaxis
 
     def energies(stage: int) -> dict[str, torch.Tensor]:
         kps, sv = run(trans)
@@ -320,7 +330,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             # altogether (dark trousers on a dark background) must not fold the body to fit it
             e["sil"] = cfg.w_sil * (dd ** 2 / (dd ** 2 + cfg.sil_sigma_px ** 2)).mean(1)
         if stage > 0:
-            e["pose"] = cfg.w_pose * (wpose[None, :, None] * (bones - mu) ** 2).sum((1, 2))
+            e["pose"] = cfg.w_pose * (wpose[None] * (bones - mu) ** 2).sum((1, 2))
             hinge = F.relu(bones[:, i_lowarm, 0]) ** 2 + F.relu(-bones[:, i_lowleg, 0]) ** 2
             e["hinge"] = cfg.w_hinge * hinge.sum(1) * 10.0
             if cfg.w_knee > 0:

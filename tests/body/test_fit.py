@@ -38,13 +38,15 @@ def _landmarks(body, true: BodyParams, swap: bool = False) -> Landmarks:
 
 
 def test_recovers_known_pose(body):
-    """Keypoints of a known body: joints come back within 25 mm after Procrustes, reprojection < 2 px."""
+    """Keypoints of a known body: joints come back within 27 mm after Procrustes, reprojection < 2 px
+    (24.0 mm with the pose prior centred on Anny's A-pose, 24.8 with it centred on hanging arms:
+    depth the keypoints do not fix is the prior's; the bound leaves room for BLAS rounding)."""
     true = BodyParams(PHEN, POSE, _yaw(0.3), np.array([0.05, 0.1, 2.8]))
     # exact landmarks reward more iterations than MediaPipe's noisy ones, where the default
     # stops early (FitConfig.steps): the energy's optimum is what this test checks
     res = fit_body(body, _landmarks(body, true), None, FitConfig(steps=(25, 60, 35)))
     kt, kf = body.keypoints(true), body.keypoints(res.params)
-    assert pa_mpjpe(kf, kt) < 0.025
+    assert pa_mpjpe(kf, kt) < 0.027
     assert res.mean_residual_px < 2.0 and res.converged
     assert res.facing == "camera" and not res.labels_swapped
     assert set(res.params.phenotype) == set(PHEN) and all(0 <= v <= 1 for v in res.params.phenotype.values())

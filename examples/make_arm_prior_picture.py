@@ -1,0 +1,46 @@
+"""Side views of generated people fitted with the pose prior centred on Anny's A-pose rest (as
+before 2026-12-18) and on hanging arms (FitConfig.prior_pose, the default): one row per person,
+the photo with the new fit's overlay, then the true body, the A-pose-prior fit and the default
+fit, each turned 90 degrees (seen from the side of the camera's view, where arm depth shows).
+
+Run: .venv/bin/python examples/make_arm_prior_picture.py OUT.png data/fitset INDEX...
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from make_fit_pictures import side_views
+
+
+def main() -> None:
+    import cv2
+    from PIL import Image
+
+    from phorhum_cli.body.fit import FitConfig
+    from phorhum_cli.body.model import get_body
+    from phorhum_cli.body.params import body_of_example
+    from phorhum_cli.body.photo import PhotoFit, fit_crop, overlay_image
+    from phorhum_cli.synth.dataset import load_example
+
+    out, data, indices = Path(sys.argv[1]), Path(sys.argv[2]), [int(a) for a in sys.argv[3:]]
+    body = get_body()
+    files = sorted(data.glob("shard-*/ex-*.npz"))
+    rows = []
+    for i in indices:
+        ex = load_example(files[i])
+        img = cv2.resize(ex["image"], (512, 512))
+        old, _, _ = fit_crop(body, img, cfg=replace(FitConfig(), prior_pose=()))
+        new, lm, _ = fit_crop(body, img)
+        ov = cv2.resize(overlay_image(body, PhotoFit(new, lm, img, {}, {})), (384, 384))
+        views = [side_views(body.mesh(p), body.faces)[1] for p in (body_of_example(ex["meta"]), old.params, new.params)]
+        rows.append(np.concatenate([ov, *views], axis=1))
+    Image.fromarray(np.concatenate(rows, axis=0)).save(out)
+    print(out)
+
+
+if __name__ == "__main__":
+    main()
