@@ -1,7 +1,8 @@
-"""Side views of generated people fitted with the pose prior centred on Anny's A-pose rest (as
-before 2026-12-18) and on hanging arms (FitConfig.prior_pose, the default): one row per person,
-the photo with the new fit's overlay, then the true body, the A-pose-prior fit and the default
-fit, each turned 90 degrees (seen from the side of the camera's view, where arm depth shows).
+"""Side views of generated people fitted as before 2026-12-18 (pose prior centred on Anny's
+A-pose rest, weight 0.02, elbows free off their hinge axis) and with the default fitter (prior
+centred on hanging arms, weight 0.05, elbow_offaxis 3): one row per person, the photo with the
+default fit's overlay, then the true body, the old fit and the default fit, each turned 90
+degrees (seen from the side of the camera's view, where arm depth shows).
 
 Run: .venv/bin/python examples/make_arm_prior_picture.py OUT.png data/fitset INDEX...
 """
@@ -33,7 +34,7 @@ def main() -> None:
     for i in indices:
         ex = load_example(files[i])
         img = cv2.resize(ex["image"], (512, 512))
-        old, _, _ = fit_crop(body, img, cfg=replace(FitConfig(), prior_pose=()))
+        old, _, _ = fit_crop(body, img, cfg=replace(FitConfig(), prior_pose=(), w_pose=0.02, elbow_offaxis=1.0))
         new, lm, _ = fit_crop(body, img)
         ov = cv2.resize(overlay_image(body, PhotoFit(new, lm, img, {}, {})), (384, 384))
         views = [side_views(body.mesh(p), body.faces)[1] for p in (body_of_example(ex["meta"]), old.params, new.params)]

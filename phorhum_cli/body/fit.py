@@ -76,7 +76,14 @@ class FitConfig:
     w_sil: float = 0.5
     sil_sigma_px: float = 15.0
     """Scale (px at 512) beyond which a vertex outside the mask stops pulling harder."""
-    w_pose: float = 0.02
+    w_pose: float = 0.05
+    """Weight of the pose prior (squared rotation-vector distance from ``prior_pose``, spine and
+    neck stiffer). Once the prior was centred on hanging arms, a stronger one helped where the
+    truth is known (60 fit-set people, PA-MPJPE / Procrustes IoU: 0.02: 51.1 mm / 0.583; 0.05:
+    47.4 / 0.600; 0.1: 44.8 / 0.612; 0.2: 42.5 / 0.625) — but generated poses lie close to that
+    centre and real ones need not: the keypoint residual of the real photos pifu_ryota /
+    skimage_camera (a man bent over his tripod) grows 4.8 / 7.0 px -> 5.0 / 8.0 (0.05), 5.5 / 9.9
+    (0.1) and 5.8 / 13.6 (0.2, past the 12 px convergence limit). 0.05 keeps real poses."""
     elbow_offaxis: float = 3.0
     """Pose-prior weight of the lower arms' y and z rotation relative to their x rotation (the
     elbow is a hinge: its flexion is about x). With 1, a raised arm bent 0.8 rad (tests/body/
@@ -115,8 +122,8 @@ class FitConfig:
     there spreads the arms into depth. Here the upper arms hang 0.3 rad lower and the elbows
     bend 0.25 rad, a relaxed standing person. On the 60 generated fit-set people: side views'
     arm-down error -0.13 +- 0.29 -> -0.01 +- 0.21 rad (mean +- rms), elbows too straight by
-    0.21 -> 0.11 rad, PA-MPJPE 52.7 -> 51.1 mm, Procrustes IoU 0.574 -> 0.583 (better in 38 of
-    60)."""
+    0.21 -> 0.09 rad, PA-MPJPE 52.7 -> 51.1 mm, Procrustes IoU 0.574 -> 0.583 (better in 42 of
+    60), at w_pose 0.02; see w_pose for the stronger prior this centre allows."""
     hypotheses: bool = True
     """Also fit with MediaPipe's left/right labels exchanged and keep the better fit."""
     kp_support: int = 64

@@ -95,9 +95,11 @@ def test_real_photo_front_view_keeps_the_legs_straight(body):
         rv = fit_photo(img, "pifu_ryota", cfg=cfg).fit.params.bone_rotvecs
         return [math.degrees(np.linalg.norm(rv[b])) for b in ("lowerleg01.L", "lowerleg01.R")]
 
-    assert max(knees(FitConfig())) < 27.0  # the default (80 iterations: 21 / 19 deg)
-    # the prior's own effect shows when the fit runs long enough to squat without it
-    long = FitConfig(steps=(25, 60, 35))
+    assert max(knees(FitConfig())) < 27.0  # the default (80 iterations, pose prior 0.05: 18 / 15 deg)
+    # the prior's own effect shows when the fit runs long enough to squat without it, under the
+    # weaker pose prior it was tuned with (at w_pose 0.05 the pose prior alone keeps these knees
+    # at 18 deg with or without it)
+    long = FitConfig(steps=(25, 60, 35), w_pose=0.02)
     with_prior, without = knees(long), knees(replace(long, w_knee=0.0))
     assert max(with_prior) < 27.0 and max(without) > max(with_prior) + 5.0, (with_prior, without)
 
