@@ -14,29 +14,22 @@ from pathlib import Path
 
 import numpy as np
 
-from make_fit_pictures import side_views
+from make_fit_pictures import fitted_examples, side_views
 
 
 def main() -> None:
-    import cv2
     from PIL import Image
 
     from phorhum_cli.body.fit import FitConfig
     from phorhum_cli.body.model import get_body
     from phorhum_cli.body.params import body_of_example
-    from phorhum_cli.body.photo import PhotoFit, fit_crop, overlay_image
-    from phorhum_cli.synth.dataset import load_example
 
     out, data, indices = Path(sys.argv[1]), Path(sys.argv[2]), [int(a) for a in sys.argv[3:]]
     body = get_body()
-    files = sorted(data.glob("shard-*/ex-*.npz"))
+    before = replace(FitConfig(), prior_pose=(), w_pose=0.02, elbow_offaxis=1.0)
     rows = []
-    for i in indices:
-        ex = load_example(files[i])
-        img = cv2.resize(ex["image"], (512, 512))
-        old, _, _ = fit_crop(body, img, cfg=replace(FitConfig(), prior_pose=(), w_pose=0.02, elbow_offaxis=1.0))
-        new, lm, _ = fit_crop(body, img)
-        ov = cv2.resize(overlay_image(body, PhotoFit(new, lm, img, {}, {})), (384, 384))
+    for (ex, new, ov), (_, old, _) in zip(fitted_examples(body, data, indices),
+                                         fitted_examples(body, data, indices, before)):
         views = [side_views(body.mesh(p), body.faces)[1] for p in (body_of_example(ex["meta"]), old.params, new.params)]
         rows.append(np.concatenate([ov, *views], axis=1))
     Image.fromarray(np.concatenate(rows, axis=0)).save(out)

@@ -30,23 +30,31 @@ def side_views(vertices: np.ndarray, faces: np.ndarray, size: int = 384) -> list
     return out
 
 
-def generated(out: Path, data: Path, indices: list[int]) -> None:
+def fitted_examples(body, data: Path, indices: list[int], cfg=None):
+    """Fit generated examples as photos are fitted: yields (example, fit, 384² overlay) per index."""
     import cv2
+
+    from phorhum_cli.body.fit import FitConfig
+    from phorhum_cli.body.photo import PhotoFit, fit_crop, overlay_image
+    from phorhum_cli.synth.dataset import load_example
+
+    files = sorted(data.glob("shard-*/ex-*.npz"))
+    for i in indices:
+        ex = load_example(files[i])
+        img = cv2.resize(ex["image"], (512, 512))
+        fit, lm, _ = fit_crop(body, img, cfg=cfg or FitConfig())
+        yield ex, fit, cv2.resize(overlay_image(body, PhotoFit(fit, lm, img, {}, {})), (384, 384))
+
+
+def generated(out: Path, data: Path, indices: list[int]) -> None:
     from PIL import Image
 
     from phorhum_cli.body.model import get_body
     from phorhum_cli.body.params import body_of_example
-    from phorhum_cli.body.photo import PhotoFit, fit_crop, overlay_image
-    from phorhum_cli.synth.dataset import load_example
 
     body = get_body()
-    files = sorted(data.glob("shard-*/ex-*.npz"))
     rows = []
-    for i in indices:
-        ex = load_example(files[i])
-        img = cv2.resize(ex["image"], (512, 512))
-        fit, lm, _ = fit_crop(body, img)
-        ov = cv2.resize(overlay_image(body, PhotoFit(fit, lm, img, {}, {})), (384, 384))
+    for ex, fit, ov in fitted_examples(body, data, indices):
         t, f = side_views(body.mesh(body_of_example(ex["meta"])), body.faces), side_views(body.mesh(fit.params), body.faces)
         rows.append(np.concatenate([ov, t[0], f[0], t[1], f[1]], axis=1))
     Image.fromarray(np.concatenate(rows, axis=0)).save(out)
