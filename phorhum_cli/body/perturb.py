@@ -1,11 +1,11 @@
 """Perturb a true body the way the fitter errs, so a body-conditioned network trained on
 generated people is not surprised by the fitted bodies of real photos.
 
-The spreads are the fitter's errors measured on generated people (``benchmarks/fit.py
---json``; README "Body fit"): per fitted bone the standard deviation of the rotation-vector
-error, and of the phenotype values it fits. Height is not perturbed: after depth normalisation
-(``field.body_sdf``) a fitted body's size error is absorbed by its distance, both fitted and
-true bodies cover the same pixels. The global rotation gets a small yaw error.
+The errors are the fitter's, measured on generated people (``benchmarks/fit.py --json
+eval/fit/results.json``; README "Body fit"): per fitted bone and axis the mean and standard
+deviation of the rotation-vector error, and those of the phenotype values it fits. Height is
+not perturbed: after depth normalisation (``field.body_sdf``) a fitted body's size error is
+absorbed by its distance, both fitted and true bodies cover the same pixels. The global rotation gets a small yaw error.
 """
 from __future__ import annotations
 
@@ -16,35 +16,57 @@ import numpy as np
 from .fit import FIT_BONES
 from .params import BodyParams
 
-BONE_SIGMA: dict[str, float] = {
-    "spine03": 0.10, "spine01": 0.05, "neck01": 0.09, "head": 0.13,
-    "upperarm01.L": 0.20, "upperarm01.R": 0.19, "lowerarm01.L": 0.21, "lowerarm01.R": 0.22,
-    "upperleg01.L": 0.16, "upperleg01.R": 0.12, "lowerleg01.L": 0.12, "lowerleg01.R": 0.11,
-    "foot.L": 0.09, "foot.R": 0.09}
-"""Radians, per axis, of the Gaussian added to each bone's rotation vector: the fitter's error
-spread (mean over the three axes of the per-axis standard deviation) on 60 generated test
-people (`benchmarks/fit.py`, 2026-12-14), measured with the fitter before its balance prior and
-with world landmarks at weight 0.3; today's fitter errs a little less (PA-MPJPE 55 vs 60 mm)."""
+BONE_BIAS: dict[str, tuple[float, float, float]] = {
+    "spine03": (-0.012, -0.007, -0.008), "spine01": (-0.015, -0.004, 0.0),
+    "neck01": (-0.012, 0.0, 0.002), "head": (-0.033, -0.002, -0.009),
+    "upperarm01.L": (0.032, 0.047, -0.019), "upperarm01.R": (0.045, 0.0, -0.011),
+    "lowerarm01.L": (0.089, -0.008, -0.030), "lowerarm01.R": (0.105, 0.003, 0.017),
+    "upperleg01.L": (-0.023, 0.056, 0.035), "upperleg01.R": (-0.025, -0.047, -0.053),
+    "lowerleg01.L": (0.011, -0.018, 0.038), "lowerleg01.R": (0.014, 0.042, -0.058),
+    "foot.L": (-0.002, 0.001, 0.023), "foot.R": (0.003, 0.006, -0.029)}
+"""Radians, per axis, of the fitter's mean rotation-vector error (fit minus truth) per fitted
+bone on the 60 generated fit-set people (``eval/fit/results.json``, fitter of 2026-12-18): the
+elbows come out ~0.1 rad less bent than the truth about their hinge (x) axis."""
 
-PHENOTYPE_SIGMA: dict[str, float] = {"gender": 0.38, "muscle": 0.17, "weight": 0.17, "proportions": 0.16}
-"""Gaussian noise added to phenotype values (then clipped to [0, 1]): the fitter's error
-spread on the same people (gender is barely determined by landmarks and a mask)."""
+BONE_SIGMA: dict[str, tuple[float, float, float]] = {
+    "spine03": (0.045, 0.035, 0.142), "spine01": (0.025, 0.033, 0.026),
+    "neck01": (0.055, 0.045, 0.127), "head": (0.130, 0.080, 0.130),
+    "upperarm01.L": (0.177, 0.175, 0.126), "upperarm01.R": (0.166, 0.148, 0.112),
+    "lowerarm01.L": (0.279, 0.033, 0.060), "lowerarm01.R": (0.331, 0.035, 0.061),
+    "upperleg01.L": (0.104, 0.074, 0.092), "upperleg01.R": (0.073, 0.065, 0.084),
+    "lowerleg01.L": (0.064, 0.073, 0.098), "lowerleg01.R": (0.076, 0.068, 0.099),
+    "foot.L": (0.088, 0.020, 0.059), "foot.R": (0.086, 0.028, 0.050)}
+"""Radians, per axis, of the Gaussian added to each bone's rotation vector: the per-axis
+standard deviation of the fitter's error on the same people. Per axis, because the fitter's
+errors are: a lower arm errs about its hinge (0.28-0.33 rad) and barely off it (0.03-0.06, its
+off-axis prior), the upper spine and neck most in their side bend (z). Until 2026-12-18 one
+spread per bone (the mean over the axes, measured with an older fitter: arms 0.19-0.22) was
+used; ``tests/body/test_perturb.py`` checks these tables against ``eval/fit/results.json``."""
+
+PHENOTYPE_ERR: dict[str, tuple[float, float]] = {
+    "gender": (0.054, 0.371), "muscle": (0.024, 0.175), "weight": (0.094, 0.174),
+    "proportions": (-0.034, 0.155)}
+"""(mean, standard deviation) of the fitter's phenotype error on the same people, added to the
+true values (then clipped to [0, 1]); gender is barely determined by landmarks and a mask."""
 
 YAW_SIGMA = 0.13
 """Radians of yaw error of the whole body about its vertical (the fitter's global rotation
-error: median 7.5 deg, mean 9 deg on the same people)."""
+error on the same people: median 6.3 deg over all three axes)."""
 
 
 def perturb_body(params: BodyParams, rng: np.random.Generator, scale: float = 1.0) -> BodyParams:
-    """A copy of ``params`` with fitter-like errors; ``scale`` multiplies every spread (0: none)."""
+    """A copy of ``params`` with fitter-like errors (bias plus Gaussian spread, both times
+    ``scale``; 0: none)."""
     out = copy.deepcopy(params)
     if scale <= 0:
         return out
     for b in FIT_BONES:
         rv = np.asarray(out.bone_rotvecs.get(b, [0.0, 0.0, 0.0]), float)
-        out.bone_rotvecs[b] = (rv + rng.normal(0.0, BONE_SIGMA[b] * scale, 3)).tolist()
-    for k, s in PHENOTYPE_SIGMA.items():
-        out.phenotype[k] = float(np.clip(out.phenotype.get(k, 0.5) + rng.normal(0.0, s * scale), 0.0, 1.0))
+        err = scale * (np.asarray(BONE_BIAS[b]) + rng.normal(0.0, 1.0, 3) * np.asarray(BONE_SIGMA[b]))
+        out.bone_rotvecs[b] = (rv + err).tolist()
+    for k, (mu, sd) in PHENOTYPE_ERR.items():
+        err = scale * (mu + rng.normal(0.0, sd))
+        out.phenotype[k] = float(np.clip(out.phenotype.get(k, 0.5) + err, 0.0, 1.0))
     a = float(rng.normal(0.0, YAW_SIGMA * scale))
     c, s_ = np.cos(a), np.sin(a)
     Ry = np.array([[c, 0, s_], [0, 1, 0], [-s_, 0, c]])
