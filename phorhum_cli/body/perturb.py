@@ -5,7 +5,8 @@ The errors are the fitter's, measured on generated people (``benchmarks/fit.py -
 eval/fit/results.json``; README "Body fit"): per fitted bone and axis the mean and standard
 deviation of the rotation-vector error, and those of the phenotype values it fits. Height is
 not perturbed: after depth normalisation (``field.body_sdf``) a fitted body's size error is
-absorbed by its distance, both fitted and true bodies cover the same pixels. The global rotation gets a small yaw error.
+absorbed by its distance, both fitted and true bodies cover the same pixels. The global
+rotation gets a small yaw error.
 """
 from __future__ import annotations
 
