@@ -59,8 +59,12 @@ def refine_pose(body, params, vertices: np.ndarray, faces: np.ndarray, scale: fl
 
     vertices (V, 3) / faces (F, 3): the reconstruction in the camera frame, in which the body
     sits scaled by ``scale`` (the result's depth normalisation)."""
-    import roma
     from scipy.spatial import cKDTree
+
+    from phorhum_cli.body.adam import Adam
+    from phorhum_cli.body.deps import import_roma
+
+    roma = import_roma()
 
     from .skin import vertex_normals
 
@@ -81,7 +85,7 @@ def refine_pose(body, params, vertices: np.ndarray, faces: np.ndarray, scale: fl
     ph = body.phenotype_tensor(params.phenotype)
     R = torch.as_tensor(np.asarray(params.rotation), dtype=torch.float32)[None]
     t = torch.as_tensor(np.asarray(params.translation), dtype=torch.float32)[None]
-    opt = torch.optim.Adam([rv], lr=cfg.lr)
+    opt = Adam([rv], lr=cfg.lr)
     with torch.no_grad():
         rest = body.rest(ph)  # shape is fixed here: Anny's blendshapes once, not per step
     n_body = body.n_vertices

@@ -30,6 +30,8 @@ import torch
 import torch.nn.functional as F
 
 from .. import camera
+from .adam import Adam
+from .deps import import_roma
 from .landmarks import Landmarks
 from .model import ANNY_TO_CAMERA, KEYPOINTS, PHENOTYPES, AnnyBody
 from .params import BodyParams
@@ -260,7 +262,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
         return torch.cat([cols[k] for k in PHENOTYPES], dim=1)  # (B, 6)
 
     def pose_params() -> torch.Tensor:
-        import roma
+        roma = import_roma()
 
         P = torch.eye(4, device=dev).repeat(B, len(body.bone_labels), 1, 1)  # (B, J, 4, 4)
         Rb = roma.rotvec_to_rotmat(bones.reshape(-1, 3)).reshape(B, len(FIT_BONES), 3, 3)
@@ -269,7 +271,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
         return P
 
     def rotation() -> torch.Tensor:
-        import roma
+        roma = import_roma()
 
         return roma.rotvec_to_rotmat(rot_delta) @ R0  # (B, 3, 3)
 
@@ -385,7 +387,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             phen_logit, bones, rot_delta, trans = (x.detach()[keep].clone().requires_grad_(True)
                                                    for x in (phen_logit, bones, rot_delta, trans))
             ps = [rot_delta, trans, bones, phen_logit]
-        opt = torch.optim.Adam(ps, lr=cfg.lr if si else 2 * cfg.lr)
+        opt = Adam(ps, lr=cfg.lr if si else 2 * cfg.lr)
         for _ in range(n):
             opt.zero_grad()
             e = energies(si)

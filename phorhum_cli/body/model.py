@@ -70,7 +70,9 @@ class AnnyBody:
         import warp
 
         warp.config.quiet = True
-        import anny
+        from phorhum_cli.body.deps import import_anny
+
+        anny = import_anny()
         from anny.keypoints import KeypointsRegressor
 
         self.device = torch.device(device)
@@ -114,7 +116,9 @@ class AnnyBody:
     def pose_matrices(self, rotvecs: dict[str, torch.Tensor | np.ndarray | list], batch: int = 1) -> torch.Tensor:
         """Anny pose parameters (B, bones, 4, 4) from per-bone rotation vectors (radians,
         world-aligned axes of the body frame); bones not named stay at rest."""
-        import roma
+        from phorhum_cli.body.deps import import_roma
+
+        roma = import_roma()
 
         P = torch.eye(4, device=self.device).repeat(batch, len(self.bone_labels), 1, 1)  # (B, J, 4, 4)
         for name, rv in rotvecs.items():
@@ -139,7 +143,9 @@ class AnnyBody:
         coeffs = m._get_phenotype_blendshape_coefficients(*inputs[1:])  # (B, N) blendshape weights
         if vertex_subset is None or m.bone_orientation != "cached":
             return m.get_rest_model(coeffs)
-        import roma
+        from phorhum_cli.body.deps import import_roma
+
+        roma = import_roma()
         from anny.skinning import skinning
 
         key = hash(vertex_subset.cpu().numpy().tobytes())  # the subset's values, not its address

@@ -62,8 +62,9 @@ def sample_pose(rng: np.random.Generator) -> PoseParams:
 
 
 def _rot(rotvec: tuple[float, float, float]) -> torch.Tensor:
-    import roma
+    from phorhum_cli.body.deps import import_roma
 
+    roma = import_roma()
     return roma.rotvec_to_rotmat(torch.tensor(rotvec, dtype=torch.float32))
 
 

@@ -59,8 +59,12 @@ class Rig:
         import warp
 
         warp.config.quiet = True  # anny initialises warp; keep its banner off stdout
-        import anny
         import torch
+
+        from phorhum_cli.body.deps import import_anny
+
+        anny = import_anny()
+
         import trimesh
 
         torch.set_num_threads(1)  # deterministic sums, and one core per worker

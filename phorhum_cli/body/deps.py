@@ -1,0 +1,82 @@
+"""Imports of Anny and roma without the 1.7 s of ``torch._dynamo`` they would otherwise cost.
+
+roma (which Anny needs at >= 1.7.1) wraps two autograd Functions at import time with
+``torch._dynamo.disable``; touching ``torch._dynamo`` imports Dynamo (1.6-1.8 s on this 2-core
+machine, measured as ``python -c "import torch, roma"`` minus ``import torch``), the biggest
+single import of a ``phorhum fit`` or ``reconstruct`` after torch itself. Those wrapped functions
+only run under ``torch.compile``, which phorhum never uses. So for the duration of the first import
+``torch._dynamo`` is a stand-in whose ``disable`` defers the real one to the wrapped function's
+first call (what ``torch._compile._disable_dynamo`` does inside torch, which is private API), and
+whose every other attribute imports the real Dynamo. Afterwards the stand-in is removed and
+``torch._dynamo`` is torch's lazy module again.
+"""
+from __future__ import annotations
+
+import contextlib
+import functools
+import sys
+import types
+from typing import Any, Callable, Iterator
+
+
+def _deferred_disable(fn: Callable | None = None, recursive: bool = True, **kwargs: Any) -> Any:
+    """``torch._dynamo.disable(fn)``, built on ``fn``'s first call instead of now."""
+    if fn is None:  # decorator-factory use: @disable(recursive=False)
+        return functools.partial(_deferred_disable, recursive=recursive, **kwargs)
+    real: list[Callable] = []
+
+    @functools.wraps(fn)
+    def inner(*args: Any, **kw: Any) -> Any:
+        if not real:
+            import torch._dynamo
+
+            real.append(torch._dynamo.disable(fn, recursive, **kwargs))
+        return real[0](*args, **kw)
+
+    return inner
+
+
+class _DynamoStandIn(types.ModuleType):
+    """Stands in for ``torch._dynamo`` while roma imports; anything but ``disable`` is the real one."""
+
+    disable = staticmethod(_deferred_disable)
+
+    def __getattr__(self, name: str) -> Any:
+        import importlib
+
+        return getattr(importlib.import_module("torch._dynamo"), name)
+
+
+@contextlib.contextmanager
+def deferred_dynamo() -> Iterator[None]:
+    """While inside, ``torch._dynamo.disable`` is deferred (see the module docstring)."""
+    import torch
+
+    if "torch._dynamo" in sys.modules or "_dynamo" in vars(torch):
+        yield  # already imported (or a stand-in already active): nothing to save
+        return
+    stand_in = _DynamoStandIn("torch._dynamo")
+    setattr(torch, "_dynamo", stand_in)
+    try:
+        yield
+    finally:
+        if vars(torch).get("_dynamo") is stand_in:
+            delattr(torch, "_dynamo")
+
+
+def import_roma() -> types.ModuleType:
+    """``import roma``, without importing ``torch._dynamo``."""
+    if "roma" in sys.modules:
+        return sys.modules["roma"]
+    with deferred_dynamo():
+        import roma
+    return roma
+
+
+def import_anny() -> types.ModuleType:
+    """``import anny`` (which imports roma), without importing ``torch._dynamo``."""
+    if "anny" in sys.modules:
+        return sys.modules["anny"]
+    with deferred_dynamo():
+        import anny
+    return anny
