@@ -251,6 +251,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     body_fit = None
     body_field = None
     fallback = False
+    warnings: list[str] = []  # also in result.json: what the user should know about this result
     if model.cfg.prior == "body":  # fit the Anny body first: the network reconstructs around it
         from .body.field import body_sdf
         from .body.model import get_body
@@ -262,11 +263,21 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
 
         try:
             fit, lm, t_lm = fit_crop(body_model, crop, None if crop_info is None else crop_info["mask"],
-                                     str(image_path), progress=progress)
+                                     str(image_path), progress=progress,
+                                     transform=None if crop_info is None else crop_info["transform"],
+                                     image_shape=image.shape)
         except NoPersonError as exc:  # detected, but Pose finds no landmarks in the crop
             fit, lm, t_lm = None, None, 0.0
             fit_error = str(exc)
         if fit is not None:
+            from .body.photo import unseen_parts
+
+            unseen = unseen_parts(lm)
+            if unseen:
+                warnings.append(f"the photo does not show the person's {unseen[0]} (MediaPipe sees none of "
+                                f"their landmarks): they are guessed, not reconstructed; phorhum is made for "
+                                f"full-body photos")
+                log.warning("%s: %s", image_path, warnings[-1])
             body_fit = PhotoFit(fit=fit, landmarks=lm, crop=crop,
                                 crop_info={k: v for k, v in (crop_info or {}).items() if k != "mask"},
                                 seconds={"landmarks": t_lm, "fit": fit.seconds})
@@ -284,6 +295,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                                    "pass a photo where the whole person is clearly visible")
             log.warning("%s: %s; reconstructing with the body-free network %s instead", image_path,
                         fit_error, BODY_FREE_WEIGHTS.name)
+            warnings.append(f"{fit_error}; reconstructed with the body-free network {BODY_FREE_WEIGHTS.name}")
             model = load_model(BODY_FREE_WEIGHTS, dev)
             checkpoint = BODY_FREE_WEIGHTS  # what bake / relight must reload for this result
             fallback = True
@@ -342,7 +354,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                   "prior": model.cfg.prior + (" (fallback: no usable body fit)" if fallback else ""),
                   "upright_offset": [float(v) for v in offset],
                   "upright_note": "meshes are Y-up: upright = diag(1,-1,-1) @ camera + offset; surface.npz is in the camera frame",
-                  "albedo": albedo, "timings": rec.timings, "stats": rec.stats}
+                  "albedo": albedo, "warnings": warnings, "timings": rec.timings, "stats": rec.stats}
         (tmp / "result.json").write_text(json.dumps(record, indent=1))
         if texture:
             from .texture import bake_result_dir

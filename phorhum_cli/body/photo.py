@@ -9,6 +9,7 @@ reconstruction overlay exactly.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -43,14 +44,74 @@ class PhotoFit:
 
 
 def fit_crop(body: AnnyBody, crop_rgb: np.ndarray, mask: np.ndarray | None = None, name: str = "image",
-             cfg: FitConfig = FitConfig(), progress=None) -> tuple[FitResult, Landmarks, float]:
-    """Fit a body to a training-framed square crop; returns (fit, landmarks, landmark seconds)."""
+             cfg: FitConfig = FitConfig(), progress=None, transform: dict | None = None,
+             image_shape: tuple[int, ...] | None = None) -> tuple[FitResult, Landmarks, float]:
+    """Fit a body to a training-framed square crop; returns (fit, landmarks, landmark seconds).
+
+    With the crop's ``transform`` (``detect``'s) and the original photo's ``image_shape``,
+    landmarks that fall outside the photo (in the crop's padding: the legs MediaPipe invents below
+    a portrait) are not fitted (:func:`outside_photo`)."""
     t0 = time.perf_counter()
     lm = calibrate(detect_landmarks(crop_rgb, name), scale=cfg.landmark_calibration)
     t_lm = time.perf_counter() - t0
+    if transform is not None and image_shape is not None:
+        out = outside_photo(lm, transform, image_shape)
+        if out.any():
+            lm = dataclasses.replace(lm, visibility=np.where(out, 0.0, lm.visibility).astype(lm.visibility.dtype))
     if mask is None:
         mask = lm.mask
     return fit_body(body, lm, mask, cfg, progress), lm, t_lm
+
+
+def outside_photo(lm: Landmarks, transform: dict, image_shape: tuple[int, ...]) -> np.ndarray:
+    """(K,) bool: the landmarks whose crop position maps outside the original photo.
+
+    ``transform``: original pixel (x, y) -> crop pixel ``(x * scale + offset[0], y * scale +
+    offset[1])`` at crop side ``size``; ``image_shape``: the original photo's (H, W, ...)."""
+    px = lm.pixels() * (float(transform.get("size", lm.size)) / lm.size)
+    orig = (px - np.asarray(transform["offset"], np.float64)) / float(transform["scale"])
+    h, w = image_shape[:2]
+    return (orig[:, 0] < 0) | (orig[:, 0] > w - 1) | (orig[:, 1] < 0) | (orig[:, 1] > h - 1)
+
+
+_PART_KEYPOINTS = {"legs": ("left_knee", "right_knee"),
+                   "feet": ("left_ankle", "right_ankle", "left_heel", "right_heel", "left_big_toe", "right_big_toe")}
+_PART_BELOW_HIPS = {"legs": 0.35, "feet": 0.8}
+"""How far below the hips (torso lengths along the torso axis) a seen landmark of the part must lie
+for the photo to show it. A standing person's knees lie 0.75-0.9 torso lengths below the hips and
+the ankles 1.5-1.7; below a portrait MediaPipe still reports knees and ankles, at visibility up
+to 0.9, squeezed between the hips and the chest (matplotlib_grace_hopper: knees 0.1 torso lengths
+below the hips; skimage_astronaut: above them)."""
+
+
+def unseen_parts(lm: Landmarks, min_visibility: float = FitConfig.min_visibility) -> list[str]:
+    """Parts of the body the photo does not show: ``["legs"]`` when no knee is seen (visibility
+    ``min_visibility`` or more, inside the photo, and where a knee can be: ``_PART_BELOW_HIPS``) —
+    a portrait, a half-body photo —, ``["feet"]`` when knees are but no ankle, heel or toe is (feet
+    cut off by the frame); ``[]`` for a full-body photo. The fit still gives those parts a pose (the
+    pose prior's, or MediaPipe's guesses), but nothing in the photo placed them. Landmarks outside
+    the photo were set unseen by :func:`fit_crop`."""
+    k = {n: i for i, n in enumerate(KEYPOINTS)}
+    vis, px = lm.visibility, lm.pixels()
+    hips = [k["left_hip"], k["right_hip"]]
+    shoulders = [k["left_shoulder"], k["right_shoulder"]]
+    if not (vis[hips] >= min_visibility).all():
+        return ["legs"]
+    below = None
+    if (vis[shoulders] >= min_visibility).all():
+        hip, sh = px[hips].mean(0), px[shoulders].mean(0)
+        torso = float(np.linalg.norm(hip - sh))
+        if torso > 1e-6:
+            axis = (hip - sh) / torso
+            below = ((px - hip) @ axis) / torso  # (K,) torso lengths below the hip midpoint
+    for part in ("legs", "feet"):
+        idx = [k[n] for n in _PART_KEYPOINTS[part]]
+        ok = vis[idx] >= min_visibility
+        if below is not None:
+            ok &= below[idx] >= _PART_BELOW_HIPS[part]
+        if not ok.any():
+            return [part]
+    return []
 
 
 def fit_photo(image_rgb: np.ndarray, name: str = "image", device="cpu", cfg: FitConfig = FitConfig(),
@@ -62,7 +123,7 @@ def fit_photo(image_rgb: np.ndarray, name: str = "image", device="cpu", cfg: Fit
     res = crop_person(image_rgb, name=name, size=512)
     t_det = time.perf_counter() - t0
     body = get_body(device)
-    fit, lm, t_lm = fit_crop(body, res.crop, res.mask, name, cfg, progress)
+    fit, lm, t_lm = fit_crop(body, res.crop, res.mask, name, cfg, progress, res.transform, image_rgb.shape)
     info = {"box": [float(v) for v in res.box], "transform": res.transform}
     return PhotoFit(fit=fit, landmarks=lm, crop=res.crop, crop_info=info,
                     seconds={"detect": t_det, "landmarks": t_lm, "fit": fit.seconds})

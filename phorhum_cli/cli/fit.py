@@ -29,7 +29,7 @@ def fit(
     from rich.table import Table
 
     from ..body.model import get_body
-    from ..body.photo import fit_photo, save_fit
+    from ..body.photo import fit_photo, save_fit, unseen_parts
     from ..errors import OutputError
     from ..io.checkpoints import resolve_device
     from ..io.images import check_writable_dir, load_image
@@ -55,6 +55,9 @@ def fit(
         if not f.converged:
             console.print(f"[yellow]warning:[/] {image}: the fit did not converge (mean keypoint residual "
                           f"{f.mean_residual_px:.1f} px); body.json says converged: false")
+        for part in unseen_parts(pf.landmarks):
+            console.print(f"[yellow]warning:[/] {image}: the photo does not show the person's {part}: their pose "
+                          "is guessed, not seen")
         table.add_row(str(image), f.facing, f"{f.mean_residual_px:.1f}", "yes" if f.converged else "no",
                       f"{sum(pf.seconds.values()):.1f}", str(folder))
     console.print(table)

@@ -49,3 +49,52 @@ def test_unseen_torso_leaves_landmarks_alone():
     lm = _upright()
     lm.visibility[I("left_hip")] = 0.0
     assert calibrate(lm) is lm
+
+
+def test_unseen_parts():
+    """Legs unseen without knees and ankles; feet unseen with knees but no ankle, heel or toe."""
+    from phorhum_cli.body.landmarks import Landmarks
+    from phorhum_cli.body.model import KEYPOINTS
+    from phorhum_cli.body.photo import unseen_parts
+
+    def lm(hidden):
+        vis = np.array([0.0 if any(h in n for h in hidden) else 0.9 for n in KEYPOINTS], np.float32)
+        K = len(KEYPOINTS)
+        return Landmarks(np.zeros((K, 2), np.float32), vis, np.zeros((K, 3), np.float32), None, 512)
+
+    assert unseen_parts(lm([])) == []
+    assert unseen_parts(lm(["knee", "ankle", "heel", "toe"])) == ["legs"]
+    assert unseen_parts(lm(["ankle", "heel", "toe"])) == ["feet"]
+    assert unseen_parts(lm(["left_knee", "left_ankle"])) == []  # one leg seen is enough
+    v = lm([]); v.visibility[:] = 0.4  # below FitConfig.min_visibility: as good as unseen
+    assert unseen_parts(v) == ["legs"]
+    # where the landmarks lie: a standing person (torso 200 px) shows legs and feet; knees and
+    # ankles squeezed up to the hips (MediaPipe below a portrait) are not legs
+    up = _upright()
+    up.visibility[:] = 0.9
+    px = up.pixels()
+    for side, x in (("left", 280), ("right", 232)):
+        px[I(f"{side}_knee")] = (x, 470)
+        for n in ("ankle", "heel", "big_toe"):
+            px[I(f"{side}_{n}")] = (x, 620)
+    full = Landmarks(px / 256.0 - 1.0, up.visibility, up.world, None, 512)
+    assert unseen_parts(full) == []
+    squeezed = px.copy()
+    squeezed[[I(n) for n in KEYPOINTS if any(p in n for p in ("knee", "ankle", "heel", "toe"))], 1] = 320
+    assert unseen_parts(Landmarks(squeezed / 256.0 - 1.0, up.visibility, up.world, None, 512)) == ["legs"]
+    cut = px.copy()
+    cut[[I(n) for n in KEYPOINTS if any(p in n for p in ("ankle", "heel", "toe"))], 1] = 440  # 0.7 torso lengths
+    assert unseen_parts(Landmarks(cut / 256.0 - 1.0, up.visibility, up.world, None, 512)) == ["feet"]
+
+
+def test_outside_photo():
+    """Landmarks in the crop's padding map outside the original photo."""
+    from phorhum_cli.body.photo import outside_photo
+
+    K = len(KEYPOINTS)
+    ndc = np.zeros((K, 2), np.float32)
+    ndc[0] = (0.0, 0.9)  # crop pixel (256, 486) at size 512
+    lm = Landmarks(ndc, np.ones(K, np.float32), np.zeros((K, 3), np.float32), None, 512)
+    # a 400 x 300 photo scaled by 1 and shifted by (56, 56): it covers crop pixels 56..455 x 56..355
+    out = outside_photo(lm, {"scale": 1.0, "offset": [56.0, 56.0], "size": 512}, (300, 400, 3))
+    assert out[0] and not out[1:].any()

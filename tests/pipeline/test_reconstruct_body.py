@@ -54,6 +54,7 @@ def test_residual_off_gives_the_body(body_ckpt, tmp_path, monkeypatch):
     rec = reconstruct(PHOTO, tmp_path, checkpoint=body_ckpt, resolution=64, model=model)
     d = Path(rec["out_dir"])
     assert rec["prior"] == "body"
+    assert rec["warnings"] == []  # a full-body photo: nothing to warn about
     body = trimesh.load(d / "body.glb", force="mesh")
     surf = np.load(d / "surface.npz")
     mesh = trimesh.load(d / "mesh_albedo.glb", force="mesh")
@@ -71,7 +72,24 @@ def test_failed_fit_falls_back_to_body_free(body_ckpt, tmp_path, failing_fit, ca
     assert rec["checkpoint"] == str(BODY_FREE_WEIGHTS)
     assert not (Path(rec["out_dir"]) / "body.json").exists()
     assert "did not converge" in caplog.text
-    assert json.loads((Path(rec["out_dir"]) / "result.json").read_text())["prior"] == rec["prior"]
+    saved = json.loads((Path(rec["out_dir"]) / "result.json").read_text())
+    assert saved["prior"] == rec["prior"]
+    assert len(saved["warnings"]) == 1 and "did not converge" in saved["warnings"][0]
+
+
+def test_half_body_photo_warns_that_legs_are_guessed(body_ckpt, tmp_path, caplog):
+    """The upper half of the example photo: no knee or ankle is visible, so the result says the
+    legs are guessed (stderr and result.json), and still reconstructs."""
+    from phorhum_cli.io.images import load_image, save_png
+    from phorhum_cli.pipeline import reconstruct
+
+    img = load_image(PHOTO)
+    half = tmp_path / "upper_half.png"
+    save_png(half, img[: int(img.shape[0] * 0.45)])
+    rec = reconstruct(half, tmp_path / "out", checkpoint=body_ckpt, resolution=32)
+    assert rec["prior"] == "body"
+    assert len(rec["warnings"]) == 1 and "does not show the person's legs" in rec["warnings"][0]
+    assert "guessed" in caplog.text
 
 
 def test_failed_fit_without_fallback_stops(body_ckpt, tmp_path, failing_fit, monkeypatch):
