@@ -54,13 +54,30 @@ def fit_crop(body: AnnyBody, crop_rgb: np.ndarray, mask: np.ndarray | None = Non
     t0 = time.perf_counter()
     lm = calibrate(detect_landmarks(crop_rgb, name), scale=cfg.landmark_calibration)
     t_lm = time.perf_counter() - t0
-    if transform is not None and image_shape is not None:
-        out = outside_photo(lm, transform, image_shape)
-        if out.any():
-            lm = dataclasses.replace(lm, visibility=np.where(out, 0.0, lm.visibility).astype(lm.visibility.dtype))
+    lm = drop_unseen(lm, transform, image_shape, cfg.min_visibility)
     if mask is None:
         mask = lm.mask
     return fit_body(body, lm, mask, cfg, progress), lm, t_lm
+
+
+def drop_unseen(lm: Landmarks, transform: dict | None = None, image_shape: tuple[int, ...] | None = None,
+                min_visibility: float = FitConfig.min_visibility) -> Landmarks:
+    """``lm`` with the landmarks the photo cannot show set unseen (visibility 0): those outside the
+    photo (with ``transform`` and ``image_shape``, :func:`outside_photo`) and those of the parts
+    :func:`unseen_parts` finds missing (the legs' landmarks below a portrait, which MediaPipe
+    invents inside the torso), so the fit leaves them to its priors."""
+    vis = lm.visibility.copy()
+    if transform is not None and image_shape is not None:
+        vis[outside_photo(lm, transform, image_shape)] = 0.0
+    lm = dataclasses.replace(lm, visibility=vis)
+    k = {n: i for i, n in enumerate(KEYPOINTS)}
+    for part in unseen_parts(lm, min_visibility):
+        names = _PART_KEYPOINTS["feet"] + ("left_small_toe", "right_small_toe")
+        names += _PART_KEYPOINTS["legs"] if part == "legs" else ()
+        vis = vis.copy()
+        vis[[k[n] for n in names]] = 0.0
+        lm = dataclasses.replace(lm, visibility=vis)
+    return lm
 
 
 def outside_photo(lm: Landmarks, transform: dict, image_shape: tuple[int, ...]) -> np.ndarray:
@@ -89,8 +106,8 @@ def unseen_parts(lm: Landmarks, min_visibility: float = FitConfig.min_visibility
     ``min_visibility`` or more, inside the photo, and where a knee can be: ``_PART_BELOW_HIPS``) —
     a portrait, a half-body photo —, ``["feet"]`` when knees are but no ankle, heel or toe is (feet
     cut off by the frame); ``[]`` for a full-body photo. The fit still gives those parts a pose (the
-    pose prior's, or MediaPipe's guesses), but nothing in the photo placed them. Landmarks outside
-    the photo were set unseen by :func:`fit_crop`."""
+    pose prior's), but nothing in the photo placed them (:func:`drop_unseen` keeps them out of
+    the fit)."""
     k = {n: i for i, n in enumerate(KEYPOINTS)}
     vis, px = lm.visibility, lm.pixels()
     hips = [k["left_hip"], k["right_hip"]]
