@@ -275,8 +275,8 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             unseen = unseen_parts(lm)
             if unseen:
                 warnings.append(f"the photo does not show the person's {unseen[0]} (MediaPipe finds none of "
-                                f"their landmarks where they could be): they are guessed, not reconstructed; phorhum is made for "
-                                f"full-body photos")
+                                "their landmarks where they could be): they are guessed, not reconstructed; "
+                                "phorhum is made for full-body photos")
                 log.warning("%s: %s", image_path, warnings[-1])
             body_fit = PhotoFit(fit=fit, landmarks=lm, crop=crop,
                                 crop_info={k: v for k, v in (crop_info or {}).items() if k != "mask"},
