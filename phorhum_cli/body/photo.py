@@ -48,9 +48,9 @@ def fit_crop(body: AnnyBody, crop_rgb: np.ndarray, mask: np.ndarray | None = Non
              image_shape: tuple[int, ...] | None = None) -> tuple[FitResult, Landmarks, float]:
     """Fit a body to a training-framed square crop; returns (fit, landmarks, landmark seconds).
 
-    With the crop's ``transform`` (``detect``'s) and the original photo's ``image_shape``,
-    landmarks that fall outside the photo (in the crop's padding: the legs MediaPipe invents below
-    a portrait) are not fitted (:func:`outside_photo`)."""
+    Landmarks the photo cannot show are not fitted (:func:`drop_unseen`): with the crop's
+    ``transform`` (``detect``'s) and the original photo's ``image_shape``, those outside the photo
+    (in the crop's padding), and always those of parts :func:`unseen_parts` finds missing."""
     t0 = time.perf_counter()
     lm = calibrate(detect_landmarks(crop_rgb, name), scale=cfg.landmark_calibration)
     t_lm = time.perf_counter() - t0
