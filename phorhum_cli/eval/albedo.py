@@ -94,9 +94,9 @@ def score_albedo(rec, ex, cfg=None, true_sh9: np.ndarray | None = None) -> tuple
         st = SH.shading(rec.normals, true_sh9).astype(np.float32)
         import dataclasses
 
-        # the true light needs no correction toward the network's colour
+        # the true light needs no correction toward the network's colour, nor a refit
         pt = PhotoAlbedo(rec.vertices, rec.faces, rec.normals, st, rec.albedo, ex.image, mask.astype(np.float32),
-                         dataclasses.replace(cfg, network_colour_trust=0.0))
+                         dataclasses.replace(cfg, network_colour_trust=0.0, light_refit=False))
         img = np.zeros((R * R, 3), np.float32)
         img[hit] = pt.query(pts, network_albedo=net_px)[0]
         img = img.reshape(R, R, 3) * seen[..., None]

@@ -10,6 +10,13 @@ Per query point x (camera frame):
 
 * **seen?** the camera ray through x first hits the reconstructed mesh within
   ``depth_tolerance`` of x (Embree, :mod:`phorhum_cli.render.raycast`);
+* **the input light, refitted** (``light_refit``): the network's 16-d code gets the light's
+  direction only roughly right, so before anything is divided the low-order (9 spherical
+  harmonics per channel) directional part of s is refitted to the photo itself over the
+  confidently seen surface, with the network's albedo as the reference (robust least squares of
+  I ≈ a_net · E(n)); s is multiplied by the ratio of the refitted to the network's own SH
+  shading, its mean over the seen side kept (so the light's colour and strength stay the
+  network's), the ratio clamped to [1 / ``light_refit_limit``, ``light_refit_limit``];
 * **de-lit colour** ``I(π(x)) / max(s, floor)``, clamped to 1 keeping its hue: I sampled bilinearly from the photo
   kept in the crop's frame (:func:`crop_photo`; the crop transform of the detector, at the
   photo's own resolution), s interpolated from the mesh's per-vertex s(n, l) of the input light.
@@ -89,6 +96,25 @@ class PhotoAlbedoConfig:
     dark: it is scaled up until this percentile of the regional (``match_neighbours`` seen
     vertices) de-lit luminance is 1 (never scaled down; 100 or more: off)."""
 
+    light_refit: bool = True
+    """Refit the directional part of the input light's shading to the photo (module docstring).
+    Measured on the generated test split (benchmarks/albedo.py --stride 5, 20 examples, shipped
+    weights): front PSNR 16.60 -> 17.10 dB, SSIM 0.732 -> 0.744, better in 13 of 20; back 9.58 ->
+    9.59. Those renders are lit exactly as 9 SH coefficients model it; a photo's light is not,
+    so the fit is robust (Cauchy-weighted) and the correction bounded."""
+    light_refit_limit: float = 2.0
+    """The refit may scale the shading by at most this factor up or down at any vertex."""
+    light_refit_min_vertices: int = 200
+    """Fewer confidently seen vertices than this: no refit (too little of the light is seen)."""
+    light_refit_rounds: int = 3
+    """Reweighting rounds of the robust fit after the plain least squares."""
+    light_refit_prior: float = 0.0
+    """Ridge weight pulling the refitted coefficients toward the network's own (per unit of the
+    fit's total weight; 0: none)."""
+    light_refit_order: int = 9
+    """SH coefficients refitted: 9 (bands 0-2) or 4 (bands 0-1: the light's mean and main
+    direction; band 2 stays the network's)."""
+
     network_colour_trust: float = 0.0
     """Share (0..1, in log space) of the per-channel gap between the de-lit photo and the network's
     albedo, averaged over the confidently seen surface, that is put down to the estimated light
@@ -112,6 +138,10 @@ class PhotoAlbedoConfig:
             raise ConfigError("depth_tolerance must be > 0, edge_band and matte_erode >= 0")
         if not 50.0 <= self.ceiling_percentile:
             raise ConfigError(f"ceiling_percentile {self.ceiling_percentile} must be >= 50 (100 or more: off)")
+        if self.light_refit_limit < 1.0 or self.light_refit_min_vertices < 9 or self.light_refit_rounds < 0:
+            raise ConfigError("light_refit_limit must be >= 1, light_refit_min_vertices >= 9 and light_refit_rounds >= 0")
+        if self.light_refit_order not in (4, 9):
+            raise ConfigError(f"light_refit_order {self.light_refit_order} must be 4 or 9")
         if self.gain_anchors < 0:
             raise ConfigError(f"gain_anchors {self.gain_anchors} must be >= 0 (0: every vertex)")
         if self.match_neighbours < 1 or self.gain_limit < 1.0:
@@ -236,6 +266,10 @@ class PhotoAlbedo:
         self.weight_map = self._weight_map(matte)
         # colour gains from the vertices themselves: the seen ones measure de-lit / network
         delit, w, clipped = self._seen(self.vertices)
+        self.light_refit = self._light_refit(w, clipped) if cfg.light_refit else None
+        if self.light_refit is not None:
+            self.shading = self.shading * self.light_refit
+            delit, w, clipped = self._seen(self.vertices)
         self.light_gain = self._light_gain(delit, w, clipped)
         if (self.light_gain != 1.0).any():
             self.shading = self.shading * self.light_gain
@@ -304,10 +338,59 @@ class PhotoAlbedo:
         delit[idx] = delight(col, s, cfg.shading_floor)
         w[idx] = np.clip(wk, 0.0, 1.0)
         clipped[idx] = col.max(1) >= cfg.saturation
+        self._colour = np.zeros((N, 3), np.float32)  # the photo's colour (for the light refit)
+        self._colour[idx] = col
         self._ratio = np.zeros(N, np.float32)  # luminance of I / s before the clamp (for the ceiling)
         lum = np.array([0.2126, 0.7152, 0.0722], np.float32)
         self._ratio[idx] = (col @ lum) / np.maximum(s @ lum, cfg.shading_floor)
         return delit, w, clipped
+
+    def _light_refit(self, w: np.ndarray, clipped: np.ndarray) -> np.ndarray | None:
+        """(V, 3) float32 factor of the input light's shading (``light_refit``), or None.
+
+        Over the confidently seen, unclipped vertices, two SH9 shadings E(n) / pi are fitted per
+        channel: one to the network's s (its projection onto the 9 coefficients) and one to
+        I / a_net, weighted by w a_net² (the residual I - a_net E(n)) and reweighted by a Cauchy
+        function of the residual. Their ratio at every vertex, normalised so the seen side's
+        weighted mean shading stays the network's, is the factor."""
+        from ..render import sh as SH
+
+        cfg = self.cfg
+        sel = (w >= cfg.match_min_weight) & ~clipped
+        if sel.sum() < cfg.light_refit_min_vertices:
+            return None
+        basis = SH.sh_basis(self.normals.astype(np.float64)) * (SH.SH_AL / np.pi)  # (V, 9): s = basis @ L
+        B = basis[sel]
+        ws = w[sel].astype(np.float64)
+        a = np.clip(self.network_albedo[sel].astype(np.float64), 0.02, 1.0)
+        s_net = self.shading[sel].astype(np.float64)
+        target = self._colour[sel].astype(np.float64) / a
+        wt = ws[:, None] * a ** 2  # (K, 3)
+
+        def solve(y: np.ndarray, wc: np.ndarray, k: int = 9, prior: np.ndarray | None = None) -> np.ndarray:
+            Bk = B[:, :k]
+            Bw = Bk * wc[:, None]
+            lam = cfg.light_refit_prior * wc.sum() if prior is not None else 0.0
+            rhs = Bw.T @ y + (lam * prior if prior is not None else 0.0)
+            return np.linalg.lstsq(Bk.T @ Bw + (lam + 1e-9) * np.eye(k), rhs, rcond=None)[0]  # (k,)
+
+        L_net = np.stack([solve(s_net[:, c], ws) for c in range(3)], 1)  # (9, 3)
+        L_fit = L_net.copy()
+        k = cfg.light_refit_order
+        for c in range(3):
+            wc = wt[:, c]
+            for _ in range(cfg.light_refit_rounds + 1):
+                rest = B[:, k:] @ L_net[k:, c]  # the bands not refitted stay the network's
+                L_fit[:k, c] = solve(target[:, c] - rest, wc, k, L_net[:k, c])
+                r = target[:, c] - B @ L_fit[:, c]
+                scale = 1.4826 * np.median(np.abs(r)) + 1e-6
+                wc = wt[:, c] / (1.0 + (r / (2.0 * scale)) ** 2)
+        floor = 0.02
+        ratio = np.maximum(basis @ L_fit, floor) / np.maximum(basis @ L_net, floor)  # (V, 3)
+        seen_s = ws[:, None] * s_net
+        ratio *= seen_s.sum(0) / np.maximum((seen_s * ratio[sel]).sum(0), 1e-9)
+        lim = cfg.light_refit_limit
+        return np.clip(ratio, 1.0 / lim, lim).astype(np.float32)
 
     def _light_gain(self, delit: np.ndarray, w: np.ndarray, clipped: np.ndarray) -> np.ndarray:
         """(3,) float32 per-channel scale of the input light's shading (``network_colour_trust``)."""

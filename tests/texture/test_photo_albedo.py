@@ -75,12 +75,15 @@ def test_delight_returns_the_true_albedo_of_a_generated_example():
 def test_photo_albedo_on_the_true_mesh_and_shading_of_a_generated_example():
     """End to end through visibility, projection and per-vertex shading: the true surface and
     true light give back the true front albedo where the photo is trusted and not clipped
-    (PSNR >= 25 dB; 22 % of this sunny picture is clipped, where I / s is only a lower bound)."""
+    (PSNR >= 25 dB; 22 % of this sunny picture is clipped, where I / s is only a lower bound).
+    The light is the true one, so it is not refitted: the refit measures the light against the
+    network's albedo, and this one is a constant 0.5 that says nothing (with it the refit costs
+    7 dB here, README "Photo albedo")."""
     z = np.load(DATA)
     v, f = z["mesh_vertices"], z["mesh_faces"]
     vn = np.asarray(trimesh.Trimesh(v, f, process=False).vertex_normals, np.float32)
     pa = PhotoAlbedo(v, f, vn, SH.shading(vn, z["sh9"]).astype(np.float32), np.full((len(v), 3), 0.5, np.float32),
-                     z["image"], (z["mask"] > 0).astype(np.float32))
+                     z["image"], (z["mask"] > 0).astype(np.float32), PhotoAlbedoConfig(light_refit=False))
     R = z["image"].shape[0]
     dirs = camera.ray_directions(R, R).reshape(-1, 3)
     h = RayCaster(v, f).first_hits(np.zeros_like(dirs), dirs)
@@ -320,3 +323,41 @@ def test_reconstructs_photo_albedo_is_the_one_bake_rebuilds_from_the_folder(tmp_
     pts = v[rng.choice(len(v), 500)] + rng.normal(0, 0.003, (500, 3))
     assert np.array_equal(parts["photo_albedo"](pts), again(pts))
     assert np.array_equal(parts["photo_albedo"].vertex_albedo(), again.vertex_albedo())
+
+
+def test_light_refit_corrects_a_wrongly_directed_light():
+    """A 0.4 sphere photographed under the test light, the network's shading lit from 50° away,
+    its albedo right: dividing by the wrong shading leaves the light's direction in the front's
+    albedo (0.31-0.65 between the 5th and 95th percentiles); refitting the light's directional
+    part to the photo makes the front uniform again (relative spread 0.24 -> < 0.02) and keeps
+    its level, which is the network light's strength (median within 2 % of the un-refitted
+    one). With the right light the refit changes the albedo by less than 0.005."""
+    photo, cov = render_photo(lambda p: np.full((len(p), 3), 0.4))
+    v, f, n = sphere()
+    c, s_ = np.cos(np.radians(50)), np.sin(np.radians(50))
+    wrong_dir = np.array([[c, 0, s_], [0, 1, 0], [-s_, 0, c]]) @ LIGHT
+    wrong = np.repeat((0.35 + 0.9 * np.clip(n @ wrong_dir, 0.0, None))[:, None], 3, 1).astype(np.float32)
+    net = np.full((len(v), 3), 0.4, np.float32)
+    facing = -np.einsum("vd,vd->v", n, v / np.linalg.norm(v, axis=1, keepdims=True)) > 0.7
+    got = {}
+    for on in (False, True):
+        pa = PhotoAlbedo(v, f, n, wrong, net, photo, cov, PhotoAlbedoConfig(light_refit=on))
+        a = pa.vertex_albedo()[facing]
+        got[on] = (float(np.median(a)), float(a.std() / np.median(a)))
+        assert (pa.light_refit is not None) == on
+    assert got[False][1] > 0.15 and got[True][1] < 0.02, got
+    assert abs(got[True][0] / got[False][0] - 1.0) < 0.02, got
+    right = {on: PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(light_refit=on)).vertex_albedo()
+             for on in (False, True)}
+    assert np.abs(right[True][facing] - right[False][facing]).mean() < 0.005
+
+
+def test_light_refit_needs_enough_seen_surface():
+    """Too few confidently seen vertices: no refit, the network's shading is used as it is."""
+    photo, cov = render_photo(lambda p: np.full((len(p), 3), 0.4))
+    v, f, n = sphere()
+    pa = PhotoAlbedo(v, f, n, lambert(n), np.full((len(v), 3), 0.4, np.float32), photo, cov,
+                     PhotoAlbedoConfig(light_refit_min_vertices=10 ** 6))
+    assert pa.light_refit is None
+    with pytest.raises(ConfigError):
+        PhotoAlbedoConfig(light_refit_order=5)
