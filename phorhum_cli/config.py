@@ -201,6 +201,12 @@ class MeshConfig:
     Lipschitz margin: learned SDFs are not exact distances)."""
     bbox_margin: float = 0.03
     """Margin (m) added around the surface's bounding box found by the coarse probe."""
+    silhouette: bool = True
+    """When the person's matte is known (``reconstruct`` with detection; ``evaluate``), keep the
+    surface inside the matte's cone: the SDF evaluated is max(sdf, distance outside the cone)
+    (:mod:`phorhum_cli.geometry.silhouette`)."""
+    silhouette_margin: float = 0.002
+    """How far (share of the matte's side) the surface may reach past the matte's 0.5 contour."""
 
     def __post_init__(self) -> None:
         r = self.resolution
@@ -210,3 +216,4 @@ class MeshConfig:
                f"coarse_resolution {c} must be a power of two between 4 and resolution")
         _check(self.batch_points > 0, "batch_points must be > 0")
         _check(self.band > 0, "band must be > 0")
+        _check(0.0 <= self.silhouette_margin < 0.5, f"silhouette_margin {self.silhouette_margin} must be in [0, 0.5)")

@@ -72,11 +72,14 @@ def _batched_query(model, enc, points: np.ndarray, device, batch: int, normals: 
 
 def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshConfig(),
                       device: str | torch.device = "cpu", progress: ProgressFn | None = None,
-                      body=None) -> Reconstruction:
+                      body=None, silhouette: np.ndarray | None = None) -> Reconstruction:
     """Reconstruct one square, person-centred crop (S, S, 3) uint8 into a coloured mesh.
 
     ``body``: the fitted body as a :class:`~phorhum_cli.body.field.BodySDF` (depth-normalised,
-    in this crop's camera), required by body-prior networks.
+    in this crop's camera), required by body-prior networks. ``silhouette``: the person's matte
+    (M, M) in [0, 1] in this crop's frame (any M; the crop's padding outside the photo set to 1,
+    :func:`~phorhum_cli.geometry.silhouette.photo_matte`): with ``mesh_cfg.silhouette`` the
+    surface is kept inside its cone (:mod:`phorhum_cli.geometry.silhouette`).
     """
     from .geometry.octree import Prior, extract_mesh
     from .io.images import square_resize
@@ -96,10 +99,19 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         enc.body = [body]
     t1 = time.perf_counter()
 
+    hull = None
+    if silhouette is not None and mesh_cfg.silhouette:
+        from .geometry.silhouette import SilhouetteBound
+
+        hull = SilhouetteBound(silhouette, mesh_cfg.silhouette_margin)
+        if hull.empty:
+            hull = None  # an empty matte says nothing: do not carve everything away
+
     def sdf(points: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             p = torch.from_numpy(points).to(device)[None]  # (1, N, 3)
-            return model.query_sdf(enc, p)[0].float().cpu().numpy()
+            d = model.query_sdf(enc, p)[0].float().cpu().numpy()
+        return d if hull is None else np.maximum(d, hull(points))
 
     prior = None
     if body is not None and model.cfg.prior == "body":
@@ -109,7 +121,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         grow, carve = model.cfg.body_residual, model.cfg.carve_bound
         if s < 0:
             grow, carve = carve, grow
-        prior = Prior(body.distance, abs(s) * grow, abs(s) * carve)
+        prior = Prior(body.distance, abs(s) * grow, abs(s) * carve, hull=hull)
     mesh = extract_mesh(sdf, mesh_cfg, progress=progress, prior=prior)
     mesh.vertices, mesh.faces = drop_floaters(mesh.vertices, mesh.faces, body=body)
     t2 = time.perf_counter()
@@ -117,6 +129,11 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
     if V:
         albedo, grad = _batched_query(model, enc, mesh.vertices, device, NORMALS_BATCH, normals=True)
         nrm = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-8)
+        if hull is not None:  # where the cone made the surface, its normal is the cone's
+            voxel = float((mesh.vertices.max(0) - mesh.vertices.min(0)).max()) / mesh_cfg.resolution
+            cut = hull(mesh.vertices) > -0.25 * voxel
+            if cut.any():
+                nrm[cut] = hull.normals(mesh.vertices[cut])
         with torch.no_grad():
             s = model.shade(torch.from_numpy(nrm).float().to(device)[None], enc.code)[0].cpu().numpy()
     else:
@@ -131,6 +148,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         code=enc.code[0].detach().cpu().numpy().astype(np.float32), image=crop,
         timings={"encode_s": t1 - t0, "octree_s": t2 - t1, "colour_s": t3 - t2},
         stats={"queries": mesh.stats.queries, "dense_queries": mesh.stats.dense_queries,
+               "silhouette": hull is not None,
                "body_band_queries": mesh.stats.prior_queries,
                "full_grid_fraction": mesh.stats.queries / (mesh_cfg.resolution + 1) ** 3,
                "query_fraction": mesh.stats.fraction, "vertices": V, "faces": int(len(mesh.faces))},
@@ -304,7 +322,12 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                 crop, crop_info = find_person_crop(image, name=str(image_path), matte=model.cfg.input_matte)
     if crop_info is not None:
         crop_mask = crop_info.pop("mask", None)
-    rec = reconstruct_image(model, crop, mesh_cfg, dev, progress, body=body_field)
+    silhouette = None
+    if crop_info is not None and crop_mask is not None and model.cfg.input_matte:
+        from .geometry.silhouette import photo_matte
+
+        silhouette = photo_matte(crop_mask, crop_info["transform"], image.shape)
+    rec = reconstruct_image(model, crop, mesh_cfg, dev, progress, body=body_field, silhouette=silhouette)
     if model.cfg.prior == "body" or fallback:
         rec.timings["body_fit_s"] = fit_s
     if len(rec.faces) == 0:

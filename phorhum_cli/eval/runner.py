@@ -89,6 +89,9 @@ class EvalSettings:
     residual: bool = True
     """False: switch f's SDF output off, so a body-prior network's surface is the body alone
     (the 'fitted body alone' row: what the network adds to the body)."""
+    silhouette: bool = True
+    """Keep the surface inside the cone of the example's mask (the matte a matted network sees),
+    as ``reconstruct`` does with the detector's matte (``MeshConfig.silhouette``)."""
 
 
 # ------------------------------------------------------------------------------- test sets
@@ -213,9 +216,11 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     # The model's input convention: a matted model sees the person on white, as reconstruct
     # gives it from the detector's segmentation; here the ground-truth mask does that.
     net_in = ex.image
+    kw = {}
     if getattr(getattr(model, "cfg", None), "input_matte", False):
         net_in = np.where(ex.mask.astype(bool)[..., None], ex.image, np.uint8(255))
-    kw = {}
+        if settings.silhouette:
+            kw["silhouette"] = ex.mask.astype(np.float32)
     fallback = False
     if getattr(getattr(model, "cfg", None), "prior", "ellipsoid") == "body":
         from ..errors import NoPersonError
@@ -232,7 +237,9 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     model_field = getattr(model, "field", None)
     if model_field is not None:
         model_field.residual_scale = 1.0 if settings.residual else 0.0
-    rec = run(model, net_in, MeshConfig(resolution=settings.resolution), device, **kw)
+    if fallback and not getattr(model.cfg, "input_matte", False):
+        kw.pop("silhouette", None)
+    rec = run(model, net_in, MeshConfig(resolution=settings.resolution, silhouette=settings.silhouette), device, **kw)
     gt_mesh = _mesh(ex.vertices, ex.faces)
     gt_normals = np.asarray(gt_mesh.vertex_normals, np.float32)
     gt_alb = ex.mesh_albedo.astype(np.float32) / 255.0

@@ -158,6 +158,11 @@ class Prior:
     """Bound (m) of distance - sdf: how far outside ``distance``'s surface the SDF's may lie."""
     reach_in: float | None = None
     """Bound (m) of sdf - distance: how far inside it (None: ``reach``)."""
+    hull: SdfFn | None = None
+    """A second bound, sdf(x) >= hull(x) everywhere, with ``hull`` 1-Lipschitz (the silhouette's
+    cone, :mod:`phorhum_cli.geometry.silhouette`): a cell farther than half its diagonal outside
+    it holds no surface either, and a cell counts as certainly inside only if it also lies that
+    far inside it."""
 
 
 def _drop_certain(refine: np.ndarray, lo: np.ndarray, step: np.ndarray, prior: Prior | None) -> int:
@@ -169,7 +174,13 @@ def _drop_certain(refine: np.ndarray, lo: np.ndarray, step: np.ndarray, prior: P
     d = prior.distance((lo + (ci + 0.5) * step).astype(np.float32))  # (M,) at the centres
     half = 0.5 * float(np.linalg.norm(step))
     reach_in = prior.reach if prior.reach_in is None else prior.reach_in
-    empty = (d > prior.reach + half) | (d < -(reach_in + half))
+    outside, inside = d > prior.reach + half, d < -(reach_in + half)
+    if prior.hull is not None:
+        # 1.1: the cone's lateral distance grows with depth too, a few per cent steeper than 1
+        h = prior.hull((lo + (ci + 0.5) * step).astype(np.float32))
+        outside |= h > 1.1 * half
+        inside &= h < -1.1 * half
+    empty = outside | inside
     refine[tuple(ci[empty].T)] = False
     return len(ci)
 

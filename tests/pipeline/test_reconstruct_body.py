@@ -100,3 +100,45 @@ def test_failed_fit_without_fallback_stops(body_ckpt, tmp_path, failing_fit, mon
     with pytest.raises(PhorhumError, match="did not converge"):
         reconstruct(PHOTO, tmp_path / "out", checkpoint=body_ckpt, resolution=32)
     assert not (tmp_path / "out" / "pifu_ryota").exists()
+
+
+def test_the_surface_stays_inside_the_photos_matte(tmp_path):
+    """The fitted body alone (f off) sticks out of the person's outline in places; with the
+    silhouette bound (default) no vertex projects farther than the margin (1 px of this crop)
+    and 1.5 px more outside the detector's matte, without it some lie 5 px and more outside.
+    result.json records it."""
+    import dataclasses as dc
+
+    from phorhum_cli import camera, pipeline
+    from phorhum_cli.config import MeshConfig
+    from phorhum_cli.io.checkpoints import load_model
+    from phorhum_cli.io.images import load_image
+    from phorhum_cli.pipeline import reconstruct
+    from phorhum_cli.texture.photo_albedo import sample_bilinear
+
+    torch.manual_seed(0)
+    body_ckpt = tmp_path / "tiny-body-matted.safetensors"  # a matted network: it sees the matte
+    save_model(build_model(dataclasses.replace(ModelConfig.tiny(), prior="body", input_matte=True)), body_ckpt)
+    model = load_model(body_ckpt)
+    model.field.residual_scale = 0.0
+    outside = {}
+    for on in (True, False):
+        real = pipeline.MeshConfig
+        pipeline.MeshConfig = lambda resolution, _r=real: dc.replace(_r(resolution=resolution), silhouette=on)
+        try:
+            rec = reconstruct(PHOTO, tmp_path / str(on), checkpoint=body_ckpt, resolution=64, model=model)
+        finally:
+            pipeline.MeshConfig = real
+        d = Path(rec["out_dir"])
+        assert rec["stats"]["silhouette"] is on
+        from phorhum_cli.geometry.silhouette import SilhouetteBound
+
+        matte = load_image(d / "photo_matte.png")[..., 0].astype(np.float32) / 255.0
+        v = np.load(d / "surface.npz")["vertices"]
+        # how far outside the matte each vertex projects, in pixels of the matte
+        px = SilhouetteBound(matte, margin=0.0)(v) / (2.0 / matte.shape[0] * v[:, 2] / camera.FOCAL)
+        outside[on] = (float(px.max()), float((px > 2.0).mean()), MeshConfig().silhouette_margin * matte.shape[0])
+    # measured: with it at most 2.1 px out (margin 1.1 px + marching cubes' interpolation), 0.04 %
+    # of the vertices beyond 2 px; without it up to 7.7 px out, 4 % beyond 2 px
+    assert outside[True][0] < outside[True][2] + 1.5 and outside[True][1] < 0.002, outside
+    assert outside[False][0] > 5.0 and outside[False][1] > 0.01, outside
