@@ -201,12 +201,17 @@ class MeshConfig:
     Lipschitz margin: learned SDFs are not exact distances)."""
     bbox_margin: float = 0.03
     """Margin (m) added around the surface's bounding box found by the coarse probe."""
-    silhouette: bool = True
-    """When the person's matte is known (``reconstruct`` with detection; ``evaluate``), keep the
-    surface inside the matte's cone: the SDF evaluated is max(sdf, distance outside the cone)
-    (:mod:`phorhum_cli.geometry.silhouette`)."""
+    silhouette: bool = False
+    """When the person's matte is known (``reconstruct --silhouette`` with detection;
+    ``evaluate --silhouette``), keep the surface inside the matte's cone: the SDF evaluated is a
+    smooth maximum of sdf and the distance outside the cone (:mod:`phorhum_cli.geometry.silhouette`).
+    Off by default: on the test split it helps a little (README "Mesh extraction"), but on real
+    photos the cone follows MediaPipe's coarse mask, whose staircase edge shows as faint
+    horizontal ribs on the cut sides when seen from the side."""
     silhouette_margin: float = 0.002
     """How far (share of the matte's side) the surface may reach past the matte's 0.5 contour."""
+    silhouette_blend: float = 0.02
+    """Width (m) over which the field's surface and the cone's meet (a smooth maximum; 0: max)."""
 
     def __post_init__(self) -> None:
         r = self.resolution
@@ -217,3 +222,4 @@ class MeshConfig:
         _check(self.batch_points > 0, "batch_points must be > 0")
         _check(self.band > 0, "band must be > 0")
         _check(0.0 <= self.silhouette_margin < 0.5, f"silhouette_margin {self.silhouette_margin} must be in [0, 0.5)")
+        _check(self.silhouette_blend >= 0.0, f"silhouette_blend {self.silhouette_blend} must be >= 0")

@@ -61,12 +61,13 @@ def _batched_query(model, enc, points: np.ndarray, device, batch: int, normals: 
         p = torch.from_numpy(points[i:i + batch]).float().to(device)[None]  # (1, n, 3)
         if normals:
             sdf, alb, grad = model.query_with_normals(enc, p)
-            outs.append((alb[0].detach().cpu().numpy(), grad[0].detach().cpu().numpy()))
+            outs.append((alb[0].detach().cpu().numpy(), grad[0].detach().cpu().numpy(),
+                         sdf[0].detach().float().cpu().numpy().reshape(-1)))
         else:
             with torch.no_grad():
                 outs.append(model.query_sdf(enc, p)[0].cpu().numpy())
-    if normals:
-        return np.concatenate([o[0] for o in outs]), np.concatenate([o[1] for o in outs])
+    if normals:  # albedo (N, 3), SDF gradient (N, 3), SDF (N,)
+        return tuple(np.concatenate([o[i] for o in outs]) for i in range(3))
     return np.concatenate(outs)
 
 
@@ -101,7 +102,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
 
     hull = None
     if silhouette is not None and mesh_cfg.silhouette:
-        from .geometry.silhouette import SilhouetteBound
+        from .geometry.silhouette import SilhouetteBound, smooth_max
 
         hull = SilhouetteBound(silhouette, mesh_cfg.silhouette_margin)
         if hull.empty:
@@ -111,7 +112,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         with torch.no_grad():
             p = torch.from_numpy(points).to(device)[None]  # (1, N, 3)
             d = model.query_sdf(enc, p)[0].float().cpu().numpy()
-        return d if hull is None else np.maximum(d, hull(points))
+        return d if hull is None else smooth_max(d, hull(points), mesh_cfg.silhouette_blend)[0]
 
     prior = None
     if body is not None and model.cfg.prior == "body":
@@ -121,19 +122,22 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         grow, carve = model.cfg.body_residual, model.cfg.carve_bound
         if s < 0:
             grow, carve = carve, grow
-        prior = Prior(body.distance, abs(s) * grow, abs(s) * carve, hull=hull)
+        prior = Prior(body.distance, abs(s) * grow, abs(s) * carve, hull=hull, blend=mesh_cfg.silhouette_blend)
     mesh = extract_mesh(sdf, mesh_cfg, progress=progress, prior=prior)
     mesh.vertices, mesh.faces = drop_floaters(mesh.vertices, mesh.faces, body=body)
     t2 = time.perf_counter()
     V = len(mesh.vertices)
     if V:
-        albedo, grad = _batched_query(model, enc, mesh.vertices, device, NORMALS_BATCH, normals=True)
+        albedo, grad, d_net = _batched_query(model, enc, mesh.vertices, device, NORMALS_BATCH, normals=True)
         nrm = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-8)
-        if hull is not None:  # where the cone made the surface, its normal is the cone's
-            voxel = float((mesh.vertices.max(0) - mesh.vertices.min(0)).max()) / mesh_cfg.resolution
-            cut = hull(mesh.vertices) > -0.25 * voxel
+        if hull is not None:  # where the cone made the surface, its normal is the cone's: blended
+            # with the field's by the smooth maximum's gradient weights
+            hv = hull(mesh.vertices)
+            _, w = smooth_max(d_net, hv, mesh_cfg.silhouette_blend)
+            cut = w < 1.0
             if cut.any():
-                nrm[cut] = hull.normals(mesh.vertices[cut])
+                mix = w[cut, None] * nrm[cut] + (1.0 - w[cut, None]) * hull.normals(mesh.vertices[cut])
+                nrm[cut] = mix / np.maximum(np.linalg.norm(mix, axis=1, keepdims=True), 1e-8)
         with torch.no_grad():
             s = model.shade(torch.from_numpy(nrm).float().to(device)[None], enc.code)[0].cpu().numpy()
     else:
@@ -229,8 +233,12 @@ def find_person_crop(image: np.ndarray, name: str, matte: bool = False):
 def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint: str | Path | None = None,
                 resolution: int = 256, device: str = "auto", fmt: str = "glb", detect: bool = True,
                 texture: bool = False, texture_size: int = 2048, overwrite: bool = False,
-                progress: ProgressFn | None = None, model=None, albedo: str = "photo") -> dict:
+                progress: ProgressFn | None = None, model=None, albedo: str = "photo",
+                silhouette: bool = False) -> dict:
     """Reconstruct ``image_path`` into ``out_dir/<stem>/``; return the result record (result.json).
+
+    ``silhouette``: keep the surface inside the cone of the detector's matte
+    (``MeshConfig.silhouette``; off by default, see there).
 
     ``albedo``: ``photo`` (the seen side de-lit from the full-resolution photo,
     :mod:`phorhum_cli.texture.photo_albedo`) or ``network`` (the albedo field alone) for the
@@ -251,7 +259,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     from .texture.photo_albedo import check_source
 
     check_source(albedo)
-    mesh_cfg = MeshConfig(resolution=resolution)
+    mesh_cfg = MeshConfig(resolution=resolution, silhouette=silhouette)
     image_path = Path(image_path)
     image = load_image(image_path)
     out_root = check_writable_dir(out_dir)

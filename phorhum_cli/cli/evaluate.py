@@ -27,7 +27,7 @@ def evaluate(
     feature_interp: Optional[str] = typer.Option(None, "--feature-interp", help="Read the checkpoints' pixel-aligned features with bilinear or bicubic interpolation instead of the mode their config stores (same weights)."),
     body: str = typer.Option("fit", "--body", help="Body-prior networks: 'fit' the body to each picture (as reconstruct does) or use the example's 'true' body."),
     residual: bool = typer.Option(True, "--residual/--no-residual", help="--no-residual: switch f's SDF output off (a body-prior network then gives the fitted body alone)."),
-    silhouette: bool = typer.Option(True, "--silhouette/--no-silhouette", help="Keep the surface inside the cone of the example's mask, as reconstruct does with the detector's matte (--no-silhouette: the field alone)."),
+    silhouette: bool = typer.Option(False, "--silhouette/--no-silhouette", help="Keep the surface inside the cone of the example's mask, as reconstruct --silhouette does with the detector's matte."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing results.json / results.md."),
 ) -> None:

@@ -25,6 +25,7 @@ def reconstruct(
     all_people: bool = typer.Option(False, "--all", help="Every person of a group photo: OUT/<image name>_person<i>/ "
                                     "each, numbered left to right, and OUT/<image name>_group/group.json."),
     min_height: float = typer.Option(64.0, "--min-height", help="With --all: skip people shorter than this, pixels."),
+    silhouette: bool = typer.Option(False, "--silhouette/--no-silhouette", help="Keep the surface inside the cone of the detector's matte (no surface where the photo shows background; the cut sides can show the matte's staircase edge from the side)."),
     albedo: str = typer.Option("photo", "--albedo", help="photo: the seen side de-lit from the full-resolution photo (I / s(n, l)), the network's colour-matched albedo elsewhere; network: the albedo field alone."),
     fov: Optional[float] = typer.Option(None, "--fov", help="With --all: the group photo's vertical field of view in degrees "
                                         "(default phorhum's 43.6), for the people's placement in group.json."),
@@ -77,7 +78,7 @@ def reconstruct(
         with progress_callback() as cb:
             rec = run(image, out, checkpoint=checkpoint, resolution=resolution, device=device, fmt=fmt,
                       detect=detect, texture=texture, texture_size=texture_size, overwrite=overwrite,
-                      progress=cb, model=model, albedo=albedo)
+                      progress=cb, model=model, albedo=albedo, silhouette=silhouette)
         st, tm = rec["stats"], rec["timings"]
         table.add_row(str(image), f"{st['vertices']:,}", f"{st['faces']:,}",
                       f"{st['queries']:,} ({100 * st['query_fraction']:.1f} %)",

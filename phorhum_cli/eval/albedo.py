@@ -33,8 +33,6 @@ def reconstruct_example(model, ex, resolution: int = 256, body: str = "fit", dev
     if getattr(getattr(model, "cfg", None), "input_matte", False):
         net_in = np.where(ex.mask.astype(bool)[..., None], ex.image, np.uint8(255))
     kw = {}
-    if getattr(getattr(model, "cfg", None), "input_matte", False):
-        kw["silhouette"] = ex.mask.astype(np.float32)
     if getattr(getattr(model, "cfg", None), "prior", "ellipsoid") == "body":
         from ..errors import NoPersonError
 

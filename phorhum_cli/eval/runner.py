@@ -89,9 +89,9 @@ class EvalSettings:
     residual: bool = True
     """False: switch f's SDF output off, so a body-prior network's surface is the body alone
     (the 'fitted body alone' row: what the network adds to the body)."""
-    silhouette: bool = True
+    silhouette: bool = False
     """Keep the surface inside the cone of the example's mask (the matte a matted network sees),
-    as ``reconstruct`` does with the detector's matte (``MeshConfig.silhouette``)."""
+    as ``reconstruct --silhouette`` does with the detector's matte (``MeshConfig.silhouette``)."""
 
 
 # ------------------------------------------------------------------------------- test sets

@@ -163,6 +163,10 @@ class Prior:
     cone, :mod:`phorhum_cli.geometry.silhouette`): a cell farther than half its diagonal outside
     it holds no surface either, and a cell counts as certainly inside only if it also lies that
     far inside it."""
+    blend: float = 0.0
+    """The SDF is a smooth maximum of the field and ``hull`` that may exceed the plain maximum by
+    up to blend / 4 (:func:`phorhum_cli.geometry.silhouette.smooth_max`): certainly-inside cells
+    must lie that much deeper."""
 
 
 def _drop_certain(refine: np.ndarray, lo: np.ndarray, step: np.ndarray, prior: Prior | None) -> int:
@@ -174,12 +178,13 @@ def _drop_certain(refine: np.ndarray, lo: np.ndarray, step: np.ndarray, prior: P
     d = prior.distance((lo + (ci + 0.5) * step).astype(np.float32))  # (M,) at the centres
     half = 0.5 * float(np.linalg.norm(step))
     reach_in = prior.reach if prior.reach_in is None else prior.reach_in
-    outside, inside = d > prior.reach + half, d < -(reach_in + half)
+    extra = 0.25 * prior.blend if prior.hull is not None else 0.0
+    outside, inside = d > prior.reach + half, d < -(reach_in + half + extra)
     if prior.hull is not None:
         # 1.1: the cone's lateral distance grows with depth too, a few per cent steeper than 1
         h = prior.hull((lo + (ci + 0.5) * step).astype(np.float32))
         outside |= h > 1.1 * half
-        inside &= h < -1.1 * half
+        inside &= h < -(1.1 * half + extra)
     empty = outside | inside
     refine[tuple(ci[empty].T)] = False
     return len(ci)

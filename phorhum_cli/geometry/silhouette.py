@@ -36,18 +36,24 @@ class SilhouetteBound:
         import cv2
 
         m = np.asarray(matte)
-        if m.ndim != 2 or m.shape[0] != m.shape[1] or m.shape[0] < 8:
+        if m.ndim != 2 or m.shape[0] != m.shape[1] or m.shape[0] < 8 or m.shape[0] > 4096:
             raise ConfigError(f"the silhouette matte must be a square (S, S) image, got {m.shape}")
         if not 0.0 <= margin < 0.5:
             raise ConfigError(f"silhouette margin {margin} must be a share of the side in [0, 0.5)")
-        inside = (m.astype(np.float32) >= threshold) if m.dtype != bool else m
-        self.size = int(m.shape[0])
+        soft = m.astype(np.float32)
+        # twice the matte's resolution (its soft edge, bilinearly), so the contour is placed to half
+        # a pixel; the signed distance is then blurred: a binary mask's distance transform steps
+        # from pixel to pixel, and the cut surface would show every step as a ridge
+        self.size = 2 * int(m.shape[0])
+        up = cv2.resize(soft, (self.size, self.size), interpolation=cv2.INTER_LINEAR)
+        inside = up >= threshold
         self.margin_px = float(margin) * self.size
         self.empty = not inside.any()
         # distances between pixel centres, minus half a pixel: from the pixel edges
         out = cv2.distanceTransform((~inside).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         ins = cv2.distanceTransform(inside.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        self.signed = np.where(inside, -(ins - 0.5), out - 0.5).astype(np.float32)  # (S, S) pixels
+        signed = np.where(inside, -(ins - 0.5), out - 0.5).astype(np.float32)  # (2S, 2S) pixels
+        self.signed = cv2.GaussianBlur(signed, (0, 0), 3.0)  # still 1-Lipschitz
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         import cv2
@@ -78,6 +84,17 @@ class SilhouetteBound:
             e[a] = eps
             g[:, a] = (self(p + e) - self(p - e)) / (2 * eps)
         return (g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-8)).astype(np.float32)
+
+
+def smooth_max(a: np.ndarray, b: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
+    """Polynomial smooth maximum of two fields (Quilez's smooth minimum, mirrored): -> (value,
+    weight of ``a`` in its gradient). max(a, b) <= value <= max(a, b) + k / 4; where a and b differ
+    by more than k it is max(a, b) exactly. Two surfaces that nearly coincide (the field's and the
+    cone's, along the outline) then meet smoothly instead of alternating voxel by voxel."""
+    if k <= 0:
+        return np.maximum(a, b), (a >= b).astype(np.float32)
+    h = np.clip(0.5 + (a - b) / (2.0 * k), 0.0, 1.0)
+    return (h * a + (1.0 - h) * b + k * h * (1.0 - h)).astype(np.float32), h.astype(np.float32)
 
 
 def photo_matte(mask: np.ndarray, transform: dict | None, image_shape: tuple[int, ...] | None) -> np.ndarray:

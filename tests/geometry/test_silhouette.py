@@ -8,7 +8,7 @@ from phorhum_cli import camera
 from phorhum_cli.config import MeshConfig
 from phorhum_cli.errors import ConfigError
 from phorhum_cli.geometry.octree import Prior, dense_grid, extract_mesh
-from phorhum_cli.geometry.silhouette import SilhouetteBound, photo_matte
+from phorhum_cli.geometry.silhouette import SilhouetteBound, photo_matte, smooth_max
 
 C = np.array(camera.BOX_CENTER)
 S = 256
@@ -43,23 +43,24 @@ def sphere(p):
     return (np.linalg.norm(p - C, axis=1) - 0.45).astype(np.float32)
 
 
-def test_octree_with_the_cone_is_the_dense_carved_field_and_stays_inside():
+@pytest.mark.parametrize("blend", [0.0, 0.02])
+def test_octree_with_the_cone_is_the_dense_carved_field_and_stays_inside(blend):
     """A 0.45 m sphere seen through a matte narrower than it (NDC radius 0.25, the cone ~0.32 m
     across at the centre): the carved field's octree mesh equals marching cubes of the dense grid
     of max(sdf, h) with and without the hull in the octree's prior, it lies inside the cone (up to
     a voxel), and with the hull in the prior the coarse probe drops the cells outside the cone:
-    a tighter box (0.82 instead of 1.31 m across here), no more queries."""
+    a tighter box (0.82 instead of 1.31 m across here; its finer voxels cost 0-2 % more queries)."""
     hull = SilhouetteBound(disk_matte(0.25), margin=0.0)
 
-    def carved(p):
-        return np.maximum(sphere(p), hull(p))
+    def carved(p):  # max(sdf, h), or its smooth version
+        return smooth_max(sphere(p), hull(p), blend)[0]
 
     def body(p):  # a loose prior around the sphere, so the hull bound is what spares the outside
         return np.clip(sphere(p), -0.3, 0.3)
 
     cfg = MeshConfig(resolution=128, coarse_resolution=16)
     plain = extract_mesh(carved, cfg, prior=Prior(body, 0.05))
-    bounded = extract_mesh(carved, cfg, prior=Prior(body, 0.05, hull=hull))
+    bounded = extract_mesh(carved, cfg, prior=Prior(body, 0.05, hull=hull, blend=blend))
     for mesh in (plain, bounded):
         vals, vox = dense_grid(carved, mesh.stats.bounds, 128)
         v, f, _, _ = marching_cubes(vals, 0.0, spacing=(vox,) * 3)
@@ -69,7 +70,6 @@ def test_octree_with_the_cone_is_the_dense_carved_field_and_stays_inside():
     # the sphere was cut: its silhouette is the matte's disk, not its own 0.45 m outline
     uv = camera.project_np(bounded.vertices)
     assert np.linalg.norm(uv, axis=1).max() < 0.25 + 2.0 / S
-    assert bounded.stats.queries <= plain.stats.queries, (bounded.stats.queries, plain.stats.queries)
     width = lambda m: float(np.ptp(m.stats.bounds[:, 0]))  # noqa: E731
     assert width(bounded) < 0.8 * width(plain), (width(bounded), width(plain))
 
@@ -93,3 +93,13 @@ def test_bad_mattes_are_refused_and_an_empty_one_says_so():
     with pytest.raises(ConfigError):
         MeshConfig(silhouette_margin=-0.1)
     assert SilhouetteBound(np.zeros((16, 16))).empty
+
+
+def test_smooth_max_bounds_and_weights():
+    a = np.linspace(-0.05, 0.05, 101).astype(np.float32)
+    b = np.zeros_like(a)
+    v, w = smooth_max(a, b, 0.02)
+    assert np.all(v >= np.maximum(a, b) - 1e-7) and np.all(v <= np.maximum(a, b) + 0.02 / 4 + 1e-7)
+    far = np.abs(a) > 0.0201
+    assert np.allclose(v[far], np.maximum(a, b)[far]) and set(np.unique(w[far])) <= {0.0, 1.0}
+    assert abs(float(w[50]) - 0.5) < 1e-6  # equal fields: half each

@@ -104,17 +104,14 @@ def test_failed_fit_without_fallback_stops(body_ckpt, tmp_path, failing_fit, mon
 
 def test_the_surface_stays_inside_the_photos_matte(tmp_path):
     """The fitted body alone (f off) sticks out of the person's outline in places; with the
-    silhouette bound (default) no vertex projects farther than the margin (1 px of this crop)
+    silhouette bound (``--silhouette``) no vertex projects farther than the margin (1 px of this crop)
     and 1.5 px more outside the detector's matte, without it some lie 5 px and more outside.
     result.json records it."""
-    import dataclasses as dc
-
-    from phorhum_cli import camera, pipeline
+    from phorhum_cli import camera
     from phorhum_cli.config import MeshConfig
     from phorhum_cli.io.checkpoints import load_model
     from phorhum_cli.io.images import load_image
     from phorhum_cli.pipeline import reconstruct
-    from phorhum_cli.texture.photo_albedo import sample_bilinear
 
     torch.manual_seed(0)
     body_ckpt = tmp_path / "tiny-body-matted.safetensors"  # a matted network: it sees the matte
@@ -123,12 +120,7 @@ def test_the_surface_stays_inside_the_photos_matte(tmp_path):
     model.field.residual_scale = 0.0
     outside = {}
     for on in (True, False):
-        real = pipeline.MeshConfig
-        pipeline.MeshConfig = lambda resolution, _r=real: dc.replace(_r(resolution=resolution), silhouette=on)
-        try:
-            rec = reconstruct(PHOTO, tmp_path / str(on), checkpoint=body_ckpt, resolution=64, model=model)
-        finally:
-            pipeline.MeshConfig = real
+        rec = reconstruct(PHOTO, tmp_path / str(on), checkpoint=body_ckpt, resolution=64, model=model, silhouette=on)
         d = Path(rec["out_dir"])
         assert rec["stats"]["silhouette"] is on
         from phorhum_cli.geometry.silhouette import SilhouetteBound
