@@ -237,7 +237,7 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     model_field = getattr(model, "field", None)
     if model_field is not None:
         model_field.residual_scale = 1.0 if settings.residual else 0.0
-    if fallback and not getattr(model.cfg, "input_matte", False):
+    if fallback and not getattr(model.cfg, "input_matte", False):  # the fallback saw no matte
         kw.pop("silhouette", None)
     rec = run(model, net_in, MeshConfig(resolution=settings.resolution, silhouette=settings.silhouette), device, **kw)
     gt_mesh = _mesh(ex.vertices, ex.faces)

@@ -3,7 +3,8 @@
 The network sees the person matted on white (``ModelConfig.input_matte``), so outside the
 matte its input holds nothing of the person; yet the surface can reach past it, where the
 fitted body sticks out of the outline by more than f may carve (``body_carve``) or the field
-overshoots by a pixel at the edge. Evaluating ``max(sdf(x), h(x))`` instead, with ``h`` the
+overshoots by a pixel at the edge. Evaluating ``max(sdf(x), h(x))`` instead (smoothly:
+:func:`smooth_max`, ``MeshConfig.silhouette_blend``), with ``h`` the
 distance from x to the silhouette's cone (positive outside it), keeps everything outside the
 cone out and leaves the surface inside it untouched: the visual-hull constraint of PIFu-style
 methods, from the same matte the network already sees.
