@@ -29,11 +29,17 @@ MARGIN = 0.002
 matte's 0.5-contour by this much before it is cut."""
 
 
+SMOOTH = 1.5 / 548
+"""Gaussian blur of the cone's signed distance, a share of the matte's side (1.5 pixels of the
+example photo's 548-pixel crop)."""
+
+
 class SilhouetteBound:
     """h(x) for a matte (S, S) in [0, 1] (or bool) in the crop's frame: call with points (N, 3)
     -> (N,) float32 metres, positive outside the silhouette's cone. ``margin``: share of S."""
 
-    def __init__(self, matte: np.ndarray, margin: float = MARGIN, threshold: float = 0.5) -> None:
+    def __init__(self, matte: np.ndarray, margin: float = MARGIN, threshold: float = 0.5,
+                 smooth: float = SMOOTH) -> None:
         import cv2
 
         m = np.asarray(matte)
@@ -54,7 +60,8 @@ class SilhouetteBound:
         out = cv2.distanceTransform((~inside).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         ins = cv2.distanceTransform(inside.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         signed = np.where(inside, -(ins - 0.5), out - 0.5).astype(np.float32)  # (2S, 2S) pixels
-        self.signed = cv2.GaussianBlur(signed, (0, 0), 3.0)  # still 1-Lipschitz
+        # still 1-Lipschitz; sigma in pixels of the doubled matte
+        self.signed = cv2.GaussianBlur(signed, (0, 0), 2.0 * smooth * m.shape[0]) if smooth > 0 else signed
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         import cv2
