@@ -92,6 +92,11 @@ class EvalSettings:
     silhouette: bool = False
     """Keep the surface inside the cone of the example's mask (the matte a matted network sees),
     as ``reconstruct --silhouette`` does with the detector's matte (``MeshConfig.silhouette``)."""
+    albedo: str = "network"
+    """Which albedo the A (and S) renders score: ``network`` (the network's own, comparable with
+    the paper and every earlier row) or ``photo`` (what ``reconstruct`` writes by default: the
+    seen side de-lit from the example's picture, :mod:`phorhum_cli.texture.photo_albedo`, with
+    the example's mask as the matte)."""
 
 
 # ------------------------------------------------------------------------------- test sets
@@ -240,6 +245,10 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     if fallback and not getattr(model.cfg, "input_matte", False):  # the fallback saw no matte
         kw.pop("silhouette", None)
     rec = run(model, net_in, MeshConfig(resolution=settings.resolution, silhouette=settings.silhouette), device, **kw)
+    if settings.albedo == "photo" and len(rec.faces):
+        from ..texture.photo_albedo import attach_photo_albedo
+
+        attach_photo_albedo(rec, ex.image, None, ex.mask.astype(np.float32), "photo")
     gt_mesh = _mesh(ex.vertices, ex.faces)
     gt_normals = np.asarray(gt_mesh.vertex_normals, np.float32)
     gt_alb = ex.mesh_albedo.astype(np.float32) / 255.0

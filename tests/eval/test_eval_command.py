@@ -131,3 +131,22 @@ def test_evaluate_scan(tiny, monkeypatch, tmp_path):
     rows = json.loads((out / "results.json").read_text())["checkpoints"][0]["rows"]
     assert [r["example"] for r in rows] == ["person-yaw180-light0", "person-yaw180-light1"]
     assert all(r["iou"] > 0.5 for r in rows)
+
+
+def test_albedo_photo_scores_what_reconstruct_writes(tiny, monkeypatch, capsys):
+    """--albedo photo: the seen side de-lit from the example's picture, so the shaded render
+    reproduces the picture where it is seen (the untrained net's own colour does not)."""
+    root, ckpt = tiny
+    means = {}
+    for src in ("network", "photo"):
+        out = root / f"alb-{src}"
+        assert run(monkeypatch, "--data", root / "data", "-c", ckpt, "--out", out, "--albedo", src, *FAST) == 0
+        rec = json.loads((out / "results.json").read_text())
+        assert rec["settings"]["albedo"] == src
+        means[src] = rec["checkpoints"][0]["mean"]
+    # measured: shaded PSNR 11.6 -> 29.1 dB, albedo 11.2 -> 15.3 dB
+    assert means["photo"]["shaded_psnr"] > means["network"]["shaded_psnr"] + 10.0
+    assert means["photo"]["albedo_psnr"] > means["network"]["albedo_psnr"] + 2.0
+    assert means["photo"]["ch"] == pytest.approx(means["network"]["ch"])  # the geometry is the same
+    assert run(monkeypatch, "--data", root / "data", "-c", ckpt, "--out", root / "alb-bad", "--albedo", "paint", *FAST) == 2
+    assert "--albedo" in capsys.readouterr().err
