@@ -2,13 +2,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List
+from typing import List, Optional
 
 import typer
 
 
 def register(app: typer.Typer) -> None:
     app.command("fit")(fit)
+    app.command("fit-dataset")(fit_dataset)
 
 
 def fit(
@@ -61,3 +62,32 @@ def fit(
         table.add_row(str(image), f.facing, f"{f.mean_residual_px:.1f}", "yes" if f.converged else "no",
                       f"{sum(pf.seconds.values()):.1f}", str(folder))
     console.print(table)
+
+
+def fit_dataset(
+    data: Path = typer.Argument(..., help="A dataset folder written by `phorhum synth` (e.g. data/train)."),
+    stride: int = typer.Option(1, "--stride", min=1, help="Fit every K-th example."),
+    offset: int = typer.Option(0, "--offset", min=0, help="Start at this example (with --stride: a share of the set per job)."),
+    limit: Optional[int] = typer.Option(None, "--limit", "-n", min=1, help="Fit at most N examples."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Refit examples that already have a fit."),
+) -> None:
+    """Fit the body to a generated dataset's own pictures, as `reconstruct` fits a photo.
+
+    Writes shard-*/ex-*.fit.json beside each example (skipping those already fitted, so an
+    interrupted run resumes). Training around fitted bodies (`--set fitted_body_share=0.5`)
+    uses these instead of the perturbed true body for that share of its draws.
+    """
+    import logging
+
+    from ..body.dataset_fits import fit_dataset as run_fits
+    from ..body.model import get_body
+    from ..io.checkpoints import resolve_device
+    from .common import console, progress_callback
+
+    logging.getLogger("absl").setLevel(logging.ERROR)
+    body = get_body(resolve_device(device))
+    with progress_callback() as cb:
+        counts = run_fits(body, data, stride=stride, offset=offset, limit=limit, overwrite=overwrite, progress=cb)
+    console.print(f"{data}: {counts['fitted']} fitted ({counts['converged']} converged), {counts['failed']} without "
+                  f"landmarks, {counts['skipped']} already fitted, of {counts['examples']} ({counts['seconds']:.0f} s)")

@@ -34,6 +34,11 @@ class TrainConfig:
     body_perturb: float = 1.0
     """Body-prior models (ModelConfig.prior 'body') train on each example's true Anny body with
     fitter-like errors added (body.perturb); this multiplies their spread (0: the exact body)."""
+    fitted_body_share: float = 0.0
+    """Body-prior models: share of the draws that use the example's *fitted* body instead, where
+    ``phorhum fit-dataset`` stored a converged one (``ex-*.fit.json``: the fitter run on the
+    example's own picture, as ``reconstruct`` runs it on a photo), so the network also learns the
+    fitter's real, picture-dependent errors. Examples without a fit keep the perturbed true body."""
     augment: float = 0.0
     """Probability that an example's network input is degraded the way real photos differ from
     the renders (train.data.augment_input: soft / eroded / dilated matte edge, blur, sensor
@@ -126,6 +131,8 @@ class TrainConfig:
         _check(self.trace_eps > 0, "trace_eps must be > 0")
         _check(self.n_shading_pixels >= 0, "n_shading_pixels must be >= 0")
         _check(0.0 <= self.augment <= 1.0, f"augment {self.augment} must be a probability in [0, 1]")
+        _check(0.0 <= self.fitted_body_share <= 1.0,
+               f"fitted_body_share {self.fitted_body_share} must be a probability in [0, 1]")
         _check(self.amp in ("bf16", "fp16", "off"), f"amp {self.amp!r} must be bf16, fp16 or off")
         _check(self.checkpoint_every >= 1, "checkpoint_every must be >= 1 (use --checkpoint-every)")
         _check(self.keep_every >= 0 and self.val_every >= 0, "keep_every and val_every must be >= 0")

@@ -103,6 +103,18 @@ class SynthTrainDataset(Dataset):
                 if "meta" not in z.files:
                     raise KeyError("meta (the body record) missing")
                 out["body"] = body_of_example(json.loads(str(z["meta"])))
+                if self.cfg.fitted_body_share > 0:
+                    from ..body.dataset_fits import read_fit
+
+                    from ..errors import DatasetError
+
+                    try:
+                        fitted = read_fit(self.paths[i])
+                    except DatasetError as exc:  # a bad sidecar costs the fit, not the example
+                        log.warning("%s; training on the perturbed true body", exc)
+                        fitted = None
+                    if fitted is not None:
+                        out["fitted_body"] = fitted
             return out
 
     def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
@@ -213,7 +225,12 @@ class SynthTrainDataset(Dataset):
 
             from ..body.perturb import perturb_body
 
-            out["body"] = json.dumps(perturb_body(z["body"], rng, cfg.body_perturb).to_json())
+            # drawn only with a share, so runs without one keep their exact random stream
+            use_fit = cfg.fitted_body_share > 0 and rng.random() < cfg.fitted_body_share
+            if use_fit and "fitted_body" in z:
+                out["body"] = json.dumps(z["fitted_body"].to_json())
+            else:
+                out["body"] = json.dumps(perturb_body(z["body"], rng, cfg.body_perturb).to_json())
         return out
 
 

@@ -1,0 +1,119 @@
+"""Bodies fitted to a generated dataset's own pictures, for training on the fitter's real errors.
+
+The body-conditioned field is trained around each example's true body perturbed the way the
+fitter errs on average (:mod:`.perturb`: per bone, a bias and a spread). The fitter's real
+errors are not independent per bone: they follow the picture (a far leg MediaPipe puts onto the
+near one, an arm the landmarks cannot place in depth). ICON's lesson is to train on the bodies
+the network will see, so :func:`fit_dataset` fits every ``stride``-th example of a
+``phorhum synth`` dataset exactly as ``reconstruct`` fits a photo (MediaPipe on the picture at
+512², then :func:`~phorhum_cli.body.fit.fit_body`) and stores the fit beside the example::
+
+    shard-000/ex-000123.npz  ->  shard-000/ex-000123.fit.json
+
+(format ``phorhum-dataset-fit/1``: the ``phorhum-body/1`` parameters, ``converged``, the mean
+keypoint residual, seconds; or ``failed`` with the reason when MediaPipe finds nobody).
+Training uses a converged fit instead of the perturbed true body for a share of its draws
+(``TrainConfig.fitted_body_share``); examples without one keep the perturbed true body.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from pathlib import Path
+
+from ..errors import ConfigError, DatasetError
+from .params import BodyParams
+
+log = logging.getLogger(__name__)
+
+FIT_FORMAT = "phorhum-dataset-fit/1"
+FIT_SUFFIX = ".fit.json"
+CROP = 512
+"""Side (px) the picture is resized to before MediaPipe, as ``reconstruct`` crops a photo."""
+
+
+def fit_path(example: str | Path) -> Path:
+    """Where the fit of ``shard-*/ex-*.npz`` is stored (``ex-*.fit.json`` beside it)."""
+    p = Path(example)
+    return p.with_name(p.stem + FIT_SUFFIX)
+
+
+def read_fit(example: str | Path) -> BodyParams | None:
+    """The converged fitted body of an example, or None (no fit stored, fit failed or did not
+    converge). A malformed file raises DatasetError naming it."""
+    path = fit_path(example)
+    if not path.exists():
+        return None
+    try:
+        rec = json.loads(path.read_text())
+        if rec.get("format") != FIT_FORMAT:
+            raise ValueError(f"format {rec.get('format')!r} is not {FIT_FORMAT}")
+        if rec.get("failed") or not rec.get("converged", False):
+            return None
+        return BodyParams.from_json(rec["params"], str(path))
+    except (OSError, ValueError, KeyError, TypeError, ConfigError) as exc:
+        raise DatasetError(f"{path}: unreadable dataset fit ({exc}); delete it and rerun "
+                           "`phorhum fit-dataset`") from None
+
+
+def _write_json(path: Path, rec: dict) -> None:
+    from ..io.atomic import mkstemp
+
+    fd, tmp = mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w") as fh:
+        json.dump(rec, fh, indent=1)
+    os.replace(tmp, path)
+
+
+def fit_dataset(body, data_dir: str | Path, stride: int = 1, offset: int = 0, limit: int | None = None,
+                overwrite: bool = False, cfg=None, progress=None) -> dict:
+    """Fit the body of every ``stride``-th example (from ``offset``) of a dataset folder.
+
+    Examples that already have a fit are skipped unless ``overwrite``. Returns counts:
+    ``fitted``, ``converged``, ``failed`` (no landmarks), ``skipped`` (already fitted), and
+    ``seconds``.
+    """
+    import cv2
+
+    from ..errors import NoPersonError
+    from ..synth.dataset import load_example
+    from .fit import FitConfig
+    from .photo import fit_crop
+
+    cfg = cfg or FitConfig()
+    if stride < 1 or offset < 0:
+        raise ConfigError(f"--stride {stride} must be >= 1 and --offset {offset} >= 0")
+    d = Path(data_dir)
+    if not (d / "dataset.json").exists():
+        raise DatasetError(f"{d} is not a phorhum dataset (no dataset.json); create one with `phorhum synth`")
+    files = sorted(d.glob("shard-*/ex-*.npz"))[offset::stride]
+    if limit is not None:
+        files = files[:limit]
+    counts = {"examples": len(files), "fitted": 0, "converged": 0, "failed": 0, "skipped": 0}
+    t0 = time.perf_counter()
+    for i, f in enumerate(files):
+        out = fit_path(f)
+        if out.exists() and not overwrite:
+            counts["skipped"] += 1
+        else:
+            ex = load_example(f)
+            img = cv2.resize(ex["image"], (CROP, CROP), interpolation=cv2.INTER_LINEAR)
+            t = time.perf_counter()
+            try:
+                fit, _, _ = fit_crop(body, img, None, f.name, cfg)
+            except NoPersonError as exc:
+                _write_json(out, {"format": FIT_FORMAT, "example": f.name, "failed": str(exc)})
+                counts["failed"] += 1
+            else:
+                _write_json(out, {"format": FIT_FORMAT, "example": f.name, "params": fit.params.to_json(),
+                                  "converged": bool(fit.converged),
+                                  "mean_residual_px": round(float(fit.mean_residual_px), 3),
+                                  "seconds": round(time.perf_counter() - t, 3)})
+                counts["fitted"] += 1
+                counts["converged"] += int(fit.converged)
+        if progress is not None:
+            progress("fit-dataset", i + 1, len(files))
+    counts["seconds"] = round(time.perf_counter() - t0, 1)
+    return counts
