@@ -78,18 +78,6 @@ class FitConfig:
     w_sil: float = 0.5
     sil_sigma_px: float = 15.0
     """Scale (px at 512) beyond which a vertex outside the mask stops pulling harder."""
-    w_cover: float = 0.0
-    """Weight of the mask-coverage term (silhouette stage): the mask's core (pixels deeper than
-    ``cover_core_px`` inside it) must lie near the projected body, so that a limb the landmarks
-    misplace (a far leg MediaPipe puts onto the near one in a side view) is pulled to where
-    the mask shows it. Robust (Geman-McClure, ``cover_sigma_px``): a wide coat's core far from
-    any limb saturates instead of pulling the body into the coat. 0: off."""
-    cover_core_px: float = 8.0
-    """Depth (px at 512) inside the mask from which a pixel counts as the mask's core."""
-    cover_sigma_px: float = 12.0
-    """Scale (px at 512) beyond which an uncovered core pixel stops pulling harder."""
-    cover_points: int = 400
-    """Core pixels sampled (evenly over the core) for the coverage term."""
     w_pose: float = 0.05
     """Weight of the pose prior (squared rotation-vector distance from ``prior_pose``, spine and
     neck stiffer). Once the prior was centred on hanging arms, a stronger one helped where the
@@ -204,20 +192,6 @@ def _distance_outside(mask: np.ndarray) -> np.ndarray:
     return cv2.distanceTransform(outside, cv2.DIST_L2, 5).astype(np.float32)
 
 
-def _mask_core(mask: np.ndarray, depth_px: float, n: int) -> np.ndarray | None:
-    """(N <= n, 2) float32 NDC positions of pixels deeper than ``depth_px`` inside the (S, S)
-    mask, evenly subsampled in raster order; None when the mask has no such core."""
-    import cv2
-
-    S = mask.shape[0]
-    inside = cv2.distanceTransform((mask >= 0.5).astype(np.uint8), cv2.DIST_L2, 5)
-    ys, xs = np.nonzero(inside > depth_px)
-    if len(xs) < 10:
-        return None
-    sel = np.linspace(0, len(xs) - 1, min(n, len(xs))).round().astype(int)
-    return np.stack([(xs[sel] + 0.5) / S * 2.0 - 1.0, (ys[sel] + 0.5) / S * 2.0 - 1.0], 1).astype(np.float32)
-
-
 def _sil_subset(body: AnnyBody, n: int) -> torch.Tensor:
     # evenly spread over the mesh; the tiny inner parts (eyes, mouth) are included but harmless
     step = max(1, body.n_vertices // n)
@@ -266,10 +240,6 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     if mask is not None:
         d = _distance_outside(np.asarray(mask, np.float32)) / scale512  # pixels at 512
         dist = torch.from_numpy(d)[None, None].to(dev)  # (1, 1, S, S)
-    core = None
-    if mask is not None and cfg.w_cover > 0:
-        core = _mask_core(np.asarray(mask, np.float32), cfg.cover_core_px * scale512, cfg.cover_points)
-        core = None if core is None else torch.from_numpy(core).to(dev)  # (N, 2) NDC
 
     # --- parameters ----------------------------------------------------------------------
     fixed_age = torch.full((B, 1), cfg.age, device=dev)
@@ -368,9 +338,6 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             # Geman-McClure: a vertex a little outside is pulled in; a limb the mask misses
             # altogether (dark trousers on a dark background) must not fold the body to fit it
             e["sil"] = cfg.w_sil * (dd ** 2 / (dd ** 2 + cfg.sil_sigma_px ** 2)).mean(1)
-            if core is not None:
-                dmin = torch.cdist(core[None].expand(B, -1, -1), q).min(-1).values * px / scale512  # (B, N) px at 512
-                e["cover"] = cfg.w_cover * (dmin ** 2 / (dmin ** 2 + cfg.cover_sigma_px ** 2)).mean(1)
         if stage > 0:
             e["pose"] = cfg.w_pose * (wpose[None] * (bones - mu) ** 2).sum((1, 2))
             hinge = F.relu(bones[:, i_lowarm, 0]) ** 2 + F.relu(-bones[:, i_lowleg, 0]) ** 2
