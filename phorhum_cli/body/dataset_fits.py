@@ -59,12 +59,18 @@ def read_fit(example: str | Path) -> BodyParams | None:
 
 
 def _write_json(path: Path, rec: dict) -> None:
+    """Write ``rec`` to ``path`` atomically (a temporary file beside it, then renamed)."""
+    from ..errors import OutputError
     from ..io.atomic import mkstemp
 
-    fd, tmp = mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        json.dump(rec, fh, indent=1)
-    os.replace(tmp, path)
+    try:
+        fd, tmp = mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "w") as fh:
+            json.dump(rec, fh, indent=1)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path} ({exc.strerror or exc}); the fits are stored beside the "
+                          "examples: make the dataset folder writable or fit a writable copy") from None
 
 
 def fit_dataset(body, data_dir: str | Path, stride: int = 1, offset: int = 0, limit: int | None = None,

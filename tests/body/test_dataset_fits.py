@@ -113,3 +113,20 @@ def test_fit_dataset_records_pictures_without_a_person(sphere_data, tmp_path, mo
     assert "2 already fitted" in " ".join(capsys.readouterr().err.split())  # rich wraps its lines
     assert run(tmp_path) == 2
     assert "no dataset.json" in capsys.readouterr().err
+
+
+def test_unwritable_dataset_is_a_one_line_error(sphere_data, tmp_path, monkeypatch):
+    """A folder the fits cannot be written into: OutputError naming the file, no partial file."""
+    from phorhum_cli.body import dataset_fits
+    from phorhum_cli.errors import OutputError
+
+    d = tmp_path / "data"
+    shutil.copytree(sphere_data, d)
+
+    def refuse(**kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr("phorhum_cli.io.atomic.mkstemp", refuse)
+    with pytest.raises(OutputError, match="make the dataset folder writable"):
+        dataset_fits._write_json(d / "shard-0000" / "ex-000000.fit.json", {"format": FIT_FORMAT})
+    assert not list(d.glob("shard-*/*.fit.json"))
