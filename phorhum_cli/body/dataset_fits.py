@@ -30,8 +30,6 @@ log = logging.getLogger(__name__)
 
 FIT_FORMAT = "phorhum-dataset-fit/1"
 FIT_SUFFIX = ".fit.json"
-CROP = 512
-"""Side (px) the picture is resized to before MediaPipe, as ``reconstruct`` crops a photo."""
 
 
 def fit_path(example: str | Path) -> Path:
@@ -85,6 +83,7 @@ def fit_dataset(body, data_dir: str | Path, stride: int = 1, offset: int = 0, li
 
     from ..errors import NoPersonError
     from ..synth.dataset import load_example
+    from .evaluate import CROP  # the picture's side before MediaPipe, as the fit benchmark uses it
     from .fit import FitConfig
     from .photo import fit_crop
 

@@ -105,7 +105,6 @@ class SynthTrainDataset(Dataset):
                 out["body"] = body_of_example(json.loads(str(z["meta"])))
                 if self.cfg.fitted_body_share > 0:
                     from ..body.dataset_fits import read_fit
-
                     from ..errors import DatasetError
 
                     try:
