@@ -74,9 +74,35 @@ def import_roma() -> types.ModuleType:
 
 
 def import_anny() -> types.ModuleType:
-    """``import anny`` (which imports roma), without importing ``torch._dynamo``."""
+    """``import anny`` (which imports roma), without importing ``torch._dynamo``; Anny's forward
+    kinematics then build their rigid transforms with :func:`rigid_homogeneous`."""
     if "anny" in sys.modules:
         return sys.modules["anny"]
     with deferred_dynamo():
         import anny
+        import anny.utils.kinematics as kinematics
+    original = getattr(kinematics, "_rigid", None)
+    if original is not None and not getattr(original, "_phorhum", False):
+        def _rigid(rotation, translation):  # Anny's own, without roma's shape broadcasting
+            if rotation.shape[:-2] != translation.shape[:-1]:
+                return original(rotation, translation)
+            return rigid_homogeneous(rotation, translation)
+
+        _rigid._phorhum = True
+        kinematics._rigid = _rigid
     return anny
+
+
+def rigid_homogeneous(rotation, translation):
+    """``roma.Rigid(rotation, translation).to_homogeneous()`` for equal batch shapes, the same
+    concatenation without roma: rotation (..., 3, 3), translation (..., 3) -> (..., 4, 4).
+
+    Why not roma: its constructor calls ``torch.broadcast_shapes``, whose first call imports
+    torch's symbolic shapes and sympy (0.7 s of every process that poses a body: Anny's forward
+    kinematics build every bone transform this way)."""
+    import torch
+
+    top = torch.cat((rotation, translation[..., None]), dim=-1)
+    bottom = torch.zeros(top.shape[:-2] + (1, 4), dtype=top.dtype, device=top.device)
+    bottom[..., 3] = 1.0
+    return torch.cat((top, bottom), dim=-2)

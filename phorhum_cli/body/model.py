@@ -141,30 +141,38 @@ class AnnyBody:
         ph = {k: phenotype[:, i] for i, k in enumerate(PHENOTYPES)}
         inputs = m.get_tensor_inputs(None, ph, None, None)
         coeffs = m._get_phenotype_blendshape_coefficients(*inputs[1:])  # (B, N) blendshape weights
-        if vertex_subset is None or m.bone_orientation != "cached":
+        if m.bone_orientation != "cached":
             return m.get_rest_model(coeffs)
-        from phorhum_cli.body.deps import import_roma
-
-        roma = import_roma()
         from anny.skinning import skinning
 
-        key = hash(vertex_subset.cpu().numpy().tobytes())  # the subset's values, not its address
-        if self._subset_key != key:
-            self._subset_key = key
-            self._subset_shapes = (m.template_vertices[vertex_subset], m.blendshapes[:, vertex_subset].contiguous())
-        template, shapes = self._subset_shapes
-        # Anny's _get_cached_rest_model, with the vertex blend restricted to the subset
+        from phorhum_cli.body.deps import import_roma, rigid_homogeneous
+
+        roma = import_roma()
+        # Anny's _get_cached_rest_model, with the vertex blend restricted to the subset, and the
+        # bone poses built without roma.Rigid (rigid_homogeneous says why)
+        if vertex_subset is None:
+            rest_vertices = m.get_rest_vertices(coeffs)
         heads = skinning.apply_linear_blendshape(m.template_bone_heads, m.bone_heads_blendshapes, coeffs)
         M = m.bone_template_orientation_matrices[None] + torch.einsum(
             "ba,akij->bkij", coeffs, m.bone_orientation_blendshapes)
         orient = roma.special_procrustes(M)
         if m.rest_orientation_refiner is not None:
             orient = m.rest_orientation_refiner(orient, heads)
-        poses = roma.Rigid(linear=orient, translation=heads).to_homogeneous()
+        poses = rigid_homogeneous(orient, heads)
         if m.root_identity_orientation:
             poses[:, 0, :3, :3] = torch.eye(3, device=poses.device, dtype=poses.dtype)
-        return {"rest_vertices": skinning.apply_linear_blendshape(template, shapes, coeffs),
-                "rest_bone_heads": heads, "rest_bone_poses": poses, "vertex_subset": vertex_subset}
+        if vertex_subset is not None:  # (the blends in the order they always ran: the same float sums)
+            key = hash(vertex_subset.cpu().numpy().tobytes())  # the subset's values, not its address
+            if self._subset_key != key:
+                self._subset_key = key
+                self._subset_shapes = (m.template_vertices[vertex_subset],
+                                       m.blendshapes[:, vertex_subset].contiguous())
+            template, shapes = self._subset_shapes
+            rest_vertices = skinning.apply_linear_blendshape(template, shapes, coeffs)
+        rest = {"rest_vertices": rest_vertices, "rest_bone_heads": heads, "rest_bone_poses": poses}
+        if vertex_subset is not None:
+            rest["vertex_subset"] = vertex_subset
+        return rest
 
     def forward(self, phenotype: torch.Tensor, pose: torch.Tensor, rotation: torch.Tensor,
                 translation: torch.Tensor, vertex_subset: torch.Tensor | None = None) -> BodyOutput:

@@ -53,9 +53,48 @@ def _mp():
     # MediaPipe's C++ side logs through glog/absl to stderr; keep it to errors.
     os.environ.setdefault("GLOG_minloglevel", "2")
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    _defer_pyplot()
     import mediapipe as mp  # heavy: only when detecting
 
     return mp
+
+
+def _defer_pyplot() -> None:
+    """Put a stand-in for ``matplotlib.pyplot`` into ``sys.modules`` unless it is imported
+    already: the first attribute read through it imports the real pyplot, which then replaces it.
+
+    Why: ``import mediapipe`` imports ``mediapipe.solutions.drawing_utils``, which imports
+    pyplot for a plotting helper phorhum never calls; pyplot (its fonts, backends and text
+    layout) took 0.6 s of every process that detects a person, a tenth of a reconstruction's
+    start-up. (The stdlib's ``importlib.util.LazyLoader`` does not help: on Python 3.11 the
+    ``import matplotlib.pyplot as plt`` statement itself reads the lazy module's ``__spec__``,
+    which runs it.) The ``matplotlib`` package itself (0.1 s) is imported for real."""
+    import importlib
+    import importlib.util
+    import sys
+    import types
+
+    name = "matplotlib.pyplot"
+    if name in sys.modules:
+        return
+    try:
+        spec = importlib.util.find_spec(name)
+    except ImportError:  # no matplotlib: mediapipe's own import will say so
+        return
+    if spec is None:
+        return
+
+    class _Deferred(types.ModuleType):
+        def __getattr__(self, attr: str):
+            if sys.modules.get(name) is self:
+                del sys.modules[name]
+            real = importlib.import_module(name)  # (sets matplotlib.pyplot to the real module)
+            return getattr(real, attr)
+
+    stand_in = _Deferred(name)
+    stand_in.__spec__ = spec
+    sys.modules[name] = stand_in
+    setattr(sys.modules["matplotlib"], "pyplot", stand_in)
 
 
 def _box_of(mask: np.ndarray) -> tuple[float, float, float, float] | None:
