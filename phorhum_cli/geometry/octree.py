@@ -3,7 +3,7 @@
 1. Probe the whole reconstruction volume on a coarse grid to find the surface's bounding box.
 2. Lay the final grid (``resolution`` cells along the box's longest side) over that box and
    evaluate it level by level: at each level only the cells whose corners straddle the zero
-   level set, or whose smallest |sdf| is within ``band`` cell diagonals, are split into 8;
+   level set, or whose smallest |sdf| is within ``refine_band`` cell diagonals, are split into 8;
    every other grid point takes the trilinear interpolation of the coarser level (the sign
    there is certain, so marching cubes emits nothing from it).
 3. At the finest level the band is narrower (:data:`FINAL_BAND`) and the surface is followed
@@ -245,7 +245,7 @@ def evaluate_octree(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = Non
     for lvl in range(1, levels + 1):
         coarse_cell = voxel * 2 ** (levels - lvl + 1)
         final = lvl == levels
-        refine = _cells_to_refine(values, coarse_cell, FINAL_BAND if final else cfg.band)  # (n, n, n) coarse cells
+        refine = _cells_to_refine(values, coarse_cell, FINAL_BAND if final else cfg.refine_band)  # (n, n, n) coarse cells
         prior_queries += _drop_certain(refine, origin, np.full(3, coarse_cell), prior)
         n = np.array(values.shape) - 1
         # Upsample the coarse level trilinearly onto the next grid (2n + 1 points per axis).

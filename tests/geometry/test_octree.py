@@ -99,7 +99,8 @@ def test_body_band_prior_spares_queries_and_keeps_the_dense_mesh():
     def body(p):
         return np.clip(_residual_field(p)[1], -0.3, 0.3)
 
-    cfg = MeshConfig(resolution=128, coarse_resolution=16)
+    # the Lipschitz band at every level (refine_band = band), where the prior matters most
+    cfg = MeshConfig(resolution=128, coarse_resolution=16, refine_band=1.5)
     plain = extract_mesh(lambda p: _residual_field(p)[0], cfg)
     banded = extract_mesh(lambda p: _residual_field(p)[0], cfg, prior=Prior(body, 0.2))
     for mesh in (plain, banded):
@@ -160,3 +161,15 @@ def test_surface_following_completes_what_a_narrow_band_misses():
     assert np.array_equal(wide.faces, narrow.faces)
     assert np.abs(wide.vertices - narrow.vertices).max() == 0.0
     assert narrow.stats.queries < 0.75 * wide.stats.queries
+
+
+@pytest.mark.parametrize("sdf", [person, torus])
+def test_narrow_refine_band_keeps_the_mesh_bit_for_bit(sdf):
+    """Between the probe and the last level a narrow band finds the same surface (the last level
+    follows it to the end): the same mesh, bit for bit, for a sixth fewer queries or more."""
+    wide = extract_mesh(sdf, MeshConfig(resolution=256, coarse_resolution=16, refine_band=1.5))
+    narrow = extract_mesh(sdf, MeshConfig(resolution=256, coarse_resolution=16))
+    assert MeshConfig().refine_band == 0.5
+    assert np.array_equal(wide.faces, narrow.faces)
+    assert np.abs(wide.vertices - narrow.vertices).max() == 0.0
+    assert narrow.stats.queries < 0.85 * wide.stats.queries, (narrow.stats.queries, wide.stats.queries)
