@@ -200,15 +200,16 @@ class MeshConfig:
     """The coarse probe keeps a cell when min |sdf| over its corners is below band x its
     diagonal (a Lipschitz margin: learned SDFs are not exact distances); the kept cells' box is
     the surface's bounding box, over which the final grid is laid."""
-    refine_band: float = 0.5
-    """The same test between the probe and the last level, which refines cells of twice the
-    final voxel with a band of its own (``octree.FINAL_BAND``). A narrower band here costs no
-    surface that the coarse levels see: the last level follows every piece they find through the
-    finest grid until it is closed (``octree._follow_surface``), so only pieces detached from
-    every other and missed by each level are lost. On the example photo with the shipped network
-    the mesh is identical, bit for bit, at bands 1.5 (the probe's, used here until 2026-12-18),
-    1.0, 0.5 and 0.25, at 354,339 / 316,569 / 277,755 / 259,661 SDF queries; 0.5 keeps a margin
-    for thin detached pieces."""
+    refine_band: float = 0.25
+    """The same test between the probe and the last level (which refines only cells whose corners
+    straddle zero, ``octree.FINAL_BAND``). A narrow band costs no surface that the coarse levels
+    see: the last level follows every piece they find through the finest grid until it is
+    closed (``octree._follow_surface``), so only pieces detached from all others and missed by
+    every level are lost, and pieces under 5 % of the person are dropped as floaters anyway.
+    1.5 (the probe's) until 2026-12-18. Measured on the example photo with the shipped network
+    (SDF queries at 256^3, the mesh identical bit for bit each time): bands 1.5 / 1.0 / 0.5 /
+    0.25 with the last level's old band 0.25: 354,339 / 316,569 / 277,755 / 259,661; 0.25 with
+    the last level's 0: 201,940; the same meshes on 8 more photos and generated pictures."""
     bbox_margin: float = 0.03
     """Margin (m) added around the surface's bounding box found by the coarse probe."""
     silhouette: bool = False

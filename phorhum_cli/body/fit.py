@@ -128,9 +128,6 @@ class FitConfig:
     60), at w_pose 0.02; see w_pose for the stronger prior this centre allows."""
     hypotheses: bool = True
     """Also fit with MediaPipe's left/right labels exchanged and keep the better fit."""
-    yaw_starts: tuple[float, ...] = (0.0,)
-    """Offsets (rad) from the world landmarks' facing at which each label hypothesis starts; the
-    fits run side by side and the best is kept (:attr:`hypotheses`)."""
     kp_support: int = 64
     """Vertices kept per keypoint of Anny's dense regressor (0.2 mm from the dense one)."""
     sil_vertices: int = 1500
@@ -201,21 +198,17 @@ def _sil_subset(body: AnnyBody, n: int) -> torch.Tensor:
     return torch.arange(0, body.n_vertices, step)
 
 
-def _hypothesis_rows(e: dict[str, torch.Tensor], tot: torch.Tensor, starts: list[tuple[bool, float]]) -> list[dict]:
-    """Each hypothesis's energies (B,) as a row of FitResult.hypotheses; ``starts``: (labels
-    swapped, yaw offset) of each."""
-    return [{"labels_swapped": starts[i][0], **({"yaw_start": starts[i][1]} if starts[i][1] else {}),
-             "total": round(float(tot[i]), 5), **{k: round(float(v[i]), 5) for k, v in e.items()}}
-            for i in range(len(tot))]
+def _hypothesis_rows(e: dict[str, torch.Tensor], tot: torch.Tensor) -> list[dict]:
+    """Each hypothesis's energies (B,) as a row of FitResult.hypotheses."""
+    return [{"labels_swapped": bool(i == 1), "total": round(float(tot[i]), 5),
+             **{k: round(float(v[i]), 5) for k, v in e.items()}} for i in range(len(tot))]
 
 
 def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg: FitConfig = FitConfig(),
              progress=None) -> FitResult:
     """Fit Anny to landmarks (and optionally a (S, S) person mask of the same crop)."""
     t_start = time.perf_counter()
-    labels = [lm, lm.swapped()] if cfg.hypotheses else [lm]
-    starts = [(li == 1, float(off)) for li in range(len(labels)) for off in cfg.yaw_starts]
-    hyps = [labels[int(sw)] for sw, _ in starts]
+    hyps = [lm, lm.swapped()] if cfg.hypotheses else [lm]
     B = len(hyps)
     S = lm.size
     px = S / 2.0  # NDC -> pixels
@@ -258,8 +251,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     # 51.1 mm, Procrustes IoU 0.578 vs 0.583; back views 55.5 vs 51.3 mm)
     bones = torch.zeros(B, len(FIT_BONES), 3, device=dev, requires_grad=True)
     rot_delta = torch.zeros(B, 3, device=dev, requires_grad=True)
-    R0 = torch.tensor(np.stack([_yaw_rotation(initial_yaw(h) + off) for h, (_, off) in zip(hyps, starts)]),
-                      dtype=torch.float32, device=dev)
+    R0 = torch.tensor(np.stack([_yaw_rotation(initial_yaw(h)) for h in hyps]), dtype=torch.float32, device=dev)
     trans = torch.zeros(B, 3, device=dev)
     bone_ids = [body.bone_index[b] for b in FIT_BONES]
 
@@ -388,7 +380,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
                 e = energies(2)
                 tot = sum(e.values())  # (B,)
             chosen = int(torch.argmin(tot))
-            hyp_info = _hypothesis_rows(e, tot, starts)
+            hyp_info = _hypothesis_rows(e, tot)
             keep = slice(chosen, chosen + 1)
             B = 1
             uv, vis, world, w3, R0, fixed_age = (x[keep] for x in (uv, vis, world, w3, R0, fixed_age))
@@ -414,7 +406,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     best = int(torch.argmin(tot))  # among the hypotheses still running
     if len(hyps) == B:  # no decision was taken before the silhouette stage
         chosen = best
-        hyp_info = _hypothesis_rows(e, tot, starts)
+        hyp_info = _hypothesis_rows(e, tot)
     R = rotation()[best].detach().double().cpu().numpy()
     facing_dir = R @ np.array([0.0, -1.0, 0.0])  # Anny faces -Y; camera looks down +z
     facing = "camera" if facing_dir[2] < 0 else "away"
@@ -430,4 +422,4 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     converged = bool(mean_r <= cfg.converged_px * scale512)
     return FitResult(params=params, energies={**{k: float(v[best]) for k, v in e.items()}, "total": float(tot[best])},
                      residuals_px=residuals, mean_residual_px=mean_r, converged=converged, facing=facing,
-                     labels_swapped=starts[chosen][0], hypotheses=hyp_info, seconds=time.perf_counter() - t_start)
+                     labels_swapped=bool(chosen == 1), hypotheses=hyp_info, seconds=time.perf_counter() - t_start)

@@ -132,9 +132,18 @@ def test_inner_bound_spares_the_inside_and_keeps_the_dense_mesh():
     def body(p):
         return np.clip(_carved_field(p)[1], -0.3, 0.3)
 
-    cfg = MeshConfig(resolution=128, coarse_resolution=16)
-    sym = extract_mesh(lambda p: _carved_field(p)[0], cfg, prior=Prior(body, 0.2))
-    asym = extract_mesh(lambda p: _carved_field(p)[0], cfg, prior=Prior(body, 0.2, 0.04))
+    from phorhum_cli.geometry import octree
+
+    # Lipschitz bands at every level (the defaults before 2026-12-18), where the inner bound is
+    # what keeps the deep inside from being refined; the narrow defaults skip it anyway
+    cfg = MeshConfig(resolution=128, coarse_resolution=16, refine_band=1.5)
+    old = octree.FINAL_BAND
+    try:
+        octree.FINAL_BAND = 0.25
+        sym = extract_mesh(lambda p: _carved_field(p)[0], cfg, prior=Prior(body, 0.2))
+        asym = extract_mesh(lambda p: _carved_field(p)[0], cfg, prior=Prior(body, 0.2, 0.04))
+    finally:
+        octree.FINAL_BAND = old
     for mesh in (sym, asym):
         vals, vox = dense_grid(lambda p: _carved_field(p)[0], mesh.stats.bounds, 128)
         v, f, _, _ = marching_cubes(vals, 0.0, spacing=(vox,) * 3)
@@ -166,10 +175,10 @@ def test_surface_following_completes_what_a_narrow_band_misses():
 @pytest.mark.parametrize("sdf", [person, torus])
 def test_narrow_refine_band_keeps_the_mesh_bit_for_bit(sdf):
     """Between the probe and the last level a narrow band finds the same surface (the last level
-    follows it to the end): the same mesh, bit for bit, for a sixth fewer queries or more."""
+    follows it to the end): the same mesh, bit for bit, for a fifth fewer queries or more."""
     wide = extract_mesh(sdf, MeshConfig(resolution=256, coarse_resolution=16, refine_band=1.5))
     narrow = extract_mesh(sdf, MeshConfig(resolution=256, coarse_resolution=16))
-    assert MeshConfig().refine_band == 0.5
+    assert MeshConfig().refine_band == 0.25
     assert np.array_equal(wide.faces, narrow.faces)
     assert np.abs(wide.vertices - narrow.vertices).max() == 0.0
     assert narrow.stats.queries < 0.85 * wide.stats.queries, (narrow.stats.queries, wide.stats.queries)
