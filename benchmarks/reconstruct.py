@@ -145,7 +145,9 @@ def stages(image: str, texture: bool, cli_args: list[str]) -> dict:
 def whole_process(root: Path, image: str, args: list[str]) -> dict:
     """One `phorhum reconstruct` process run from ``root``: wall, user, sys seconds, page faults."""
     out = tempfile.mkdtemp(prefix="phorhum-bench-")
-    code = "import sys; from phorhum_cli.cli.app import main; sys.argv[0] = 'phorhum'; main()"
+    # the executable's entry point (``run``; trees before it have ``main`` only)
+    code = ("import sys; import phorhum_cli.cli.app as a; sys.argv[0] = 'phorhum'; "
+            "(getattr(a, 'run', None) or a.main)()")
     cmd = [sys.executable, "-c", code, "reconstruct", image, "--out", out, "--overwrite", *args]
     t = time.perf_counter()
     p = subprocess.Popen(cmd, cwd=root, env=_env(root), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

@@ -1,4 +1,4 @@
 """python -m phorhum_cli -> the phorhum command."""
-from phorhum_cli.cli.app import main
+from phorhum_cli.cli.app import run
 
-main()
+run()

@@ -7,6 +7,7 @@ exit code 2 here, and nowhere else.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 import typer
@@ -55,3 +56,36 @@ def main() -> None:
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         sys.exit(130)
+
+
+FAST_EXIT = {"reconstruct", "fit", "detect", "bake", "light", "relight", "composite", "view", "rig",
+             "animate", "info"}
+"""Commands whose process, once they succeeded, ends without the interpreter's teardown."""
+
+
+def run() -> None:
+    """The ``phorhum`` executable and ``python -m phorhum_cli``: :func:`main`, and after a
+    command of :data:`FAST_EXIT` that succeeded, ``os._exit(0)`` once stdout, stderr and the
+    logs are flushed.
+
+    Why: tearing the interpreter down (freeing Anny's and the network's tensors, unloading
+    MediaPipe's and Warp's native libraries, joining idle thread pools) took 0.6-1.0 s of every
+    ``reconstruct`` on this 2-core machine, about a tenth of it, after every file was written and
+    renamed into place. Those commands leave nothing for exit handlers to do: their outputs are
+    complete and closed before :func:`main` returns, their temporary folders are removed by
+    their own code, and they start no worker processes. ``train``, ``synth`` and ``evaluate``
+    (worker processes, process groups, minutes of work) and every failure exit normally.
+    :func:`main` itself never does this: the tests run it in-process."""
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    if code in (0, None) and len(sys.argv) > 1 and sys.argv[1] in FAST_EXIT:
+        import logging
+
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+    sys.exit(code)
