@@ -86,7 +86,8 @@ def test_shipped_weights_keep_both_feet_of_the_real_photo(tmp_path):
     day, left the left foot as a separate piece under a leg ending 18 cm up (the test then looked
     at all pieces and passed it); small-body-d 400 kept it attached, and small-body-g 500 bounds
     how far the network may carve into the fitted body (2.5 cm) so that every one of its
-    checkpoints kept both legs, as did small-body-i's and small-body-i2's (i2 550 shipped now; this can fail)."""
+    checkpoints kept both legs, as did small-body-i's, small-body-i2's and small-body-k's (the mean of k's
+    checkpoints 400-550 shipped now; this can fail)."""
     from pathlib import Path
 
     from phorhum_cli.pipeline import reconstruct
