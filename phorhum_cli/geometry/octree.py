@@ -201,17 +201,34 @@ def find_bounds(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = None,
     n = cfg.coarse_resolution
     axes = [np.linspace(vol[0, a], vol[1, a], n + 1) for a in range(3)]
     g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    v = _eval_batched(sdf, g, cfg.batch_points).reshape(n + 1, n + 1, n + 1)
     cell = (vol[1] - vol[0]).max() / n
     step = (vol[1] - vol[0]) / n
-    near = _cells_to_refine(v, cell, cfg.band)
+    if prior is None:
+        v = _eval_batched(sdf, g, cfg.batch_points).reshape(n + 1, n + 1, n + 1)
+        queries = g.shape[0]
+    else:
+        # A cell the prior proves empty is dropped below whatever its corners hold, so only the
+        # corners of the other cells are queried (the rest stay NaN, which no test below
+        # passes): the same box for a fraction of the probe (the body and its reach fill little
+        # of the volume).
+        open_cells = np.ones((n, n, n), dtype=bool)
+        _drop_certain(open_cells, vol[0], step, prior)
+        need = np.zeros((n + 1,) * 3, dtype=bool)
+        for i, j, k in _CORNERS:
+            need[i:n + i, j:n + j, k:n + k] |= open_cells
+        v = np.full((n + 1,) * 3, np.nan, dtype=np.float32)
+        if need.any():
+            v[need] = _eval_batched(sdf, g[need.ravel()], cfg.batch_points)
+        queries = int(need.sum())
+    with np.errstate(invalid="ignore"):
+        near = _cells_to_refine(v, cell, cfg.band)
     _drop_certain(near, vol[0], step, prior)
     if not near.any():
-        return vol.copy(), g.shape[0]
+        return vol.copy(), queries
     idx = np.argwhere(near)
     lo = vol[0] + idx.min(0) * step - cfg.bbox_margin
     hi = vol[0] + (idx.max(0) + 1) * step + cfg.bbox_margin
-    return np.stack([np.maximum(lo, vol[0]), np.minimum(hi, vol[1])]), g.shape[0]
+    return np.stack([np.maximum(lo, vol[0]), np.minimum(hi, vol[1])]), queries
 
 
 def evaluate_octree(sdf: SdfFn, cfg: MeshConfig, bounds: np.ndarray | None = None,

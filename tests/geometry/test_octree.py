@@ -182,3 +182,31 @@ def test_narrow_refine_band_keeps_the_mesh_bit_for_bit(sdf):
     assert np.array_equal(wide.faces, narrow.faces)
     assert np.abs(wide.vertices - narrow.vertices).max() == 0.0
     assert narrow.stats.queries < 0.85 * wide.stats.queries, (narrow.stats.queries, wide.stats.queries)
+
+
+def test_probe_skips_what_the_prior_proves_empty():
+    """With a prior the coarse probe queries only the corners of cells the prior leaves open:
+    the same box as probing every grid point and then dropping those cells (what the probe did
+    before), from a fraction of the queries."""
+    from phorhum_cli import camera
+    from phorhum_cli.geometry.octree import Prior, _cells_to_refine, _drop_certain, find_bounds
+
+    def body(p):
+        return np.clip(_residual_field(p)[1], -1.0, 1.0)  # the probe's cells are 12.5 cm
+
+    cfg = MeshConfig(resolution=128, coarse_resolution=16)
+    field = lambda p: _residual_field(p)[0]  # noqa: E731
+    prior = Prior(body, 0.2)
+    box, q = find_bounds(field, cfg, prior=prior)
+    # the reference: every grid point queried, then the prior's empty cells dropped
+    vol, n = camera.box_bounds(), cfg.coarse_resolution
+    axes = [np.linspace(vol[0, a], vol[1, a], n + 1) for a in range(3)]
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    step = (vol[1] - vol[0]) / n
+    near = _cells_to_refine(field(g).reshape(n + 1, n + 1, n + 1), (vol[1] - vol[0]).max() / n, cfg.band)
+    _drop_certain(near, vol[0], step, prior)
+    idx = np.argwhere(near)
+    lo = np.maximum(vol[0] + idx.min(0) * step - cfg.bbox_margin, vol[0])
+    hi = np.minimum(vol[0] + (idx.max(0) + 1) * step + cfg.bbox_margin, vol[1])
+    assert np.array_equal(box, np.stack([lo, hi]))
+    assert q < 0.25 * len(g), (q, len(g))  # 847 of 4,913
