@@ -1,4 +1,5 @@
-"""Imports of Anny and roma without the 1.7 s of ``torch._dynamo`` they would otherwise cost.
+"""Imports of Anny and roma without the 1.7 s of ``torch._dynamo`` (and 0.7 s of sympy) they
+would otherwise cost.
 
 roma (which Anny needs at >= 1.7.1) wraps two autograd Functions at import time with
 ``torch._dynamo.disable``; touching ``torch._dynamo`` imports Dynamo (1.6-1.8 s on this 2-core
@@ -9,6 +10,9 @@ only run under ``torch.compile``, which phorhum never uses. So for the duration 
 first call (what ``torch._compile._disable_dynamo`` does inside torch, which is private API), and
 whose every other attribute imports the real Dynamo. Afterwards the stand-in is removed and
 ``torch._dynamo`` is torch's lazy module again.
+
+Anny's kinematics also get roma's rigid transforms built without roma (:func:`rigid_homogeneous`
+says why: sympy).
 """
 from __future__ import annotations
 

@@ -39,7 +39,7 @@ corners straddle zero. Surface following completes every piece of surface from t
 would only catch pieces detached from all others and thinner than two voxels where they cross,
 floaters that ``pipeline.drop_floaters`` removes. 0.25 until 2026-12-18: on 9 photos and
 generated pictures the meshes were the same bit for bit at 0.25 and 0 (with ``refine_band``
-0.25; 38-56 % fewer queries than both bands as before, README "Mesh extraction")."""
+0.25; 43-56 % fewer queries than both bands as before, README "Mesh extraction")."""
 
 _CORNERS = np.stack(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij"), -1).reshape(8, 3)
 """(8, 3) corner offsets of a cell; corner k = (i, j, l) is bit pattern 4 i + 2 j + l."""

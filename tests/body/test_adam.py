@@ -1,7 +1,5 @@
-"""The fits' Adam is torch's, step for step, and does not import torch._dynamo."""
-import subprocess
-import sys
-
+"""The fits' Adam is torch's, step for step (that it leaves torch._dynamo unimported:
+tests/body/test_deps.py)."""
 import torch
 
 from phorhum_cli.body.adam import Adam
@@ -27,20 +25,3 @@ def test_matches_torch_adam_bit_for_bit():
         ref = _run(lambda ps, **k: torch.optim.Adam(ps, foreach=False, **k), **kw)
         assert torch.equal(ours[0], ref[0]) and torch.equal(ours[1], ref[1])
         assert ours[2] < 0.5 * _run(Adam, lr=0.0)[2]  # and it optimises: the loss at least halves
-
-
-def test_fit_imports_no_dynamo():
-    """Anny, roma and the fit's optimiser leave torch._dynamo unimported (1.7 s of start-up)."""
-    code = ("import sys, torch\n"
-            "from phorhum_cli.body.deps import import_anny, import_roma\n"
-            "import_anny(); roma = import_roma()\n"
-            "from phorhum_cli.body.adam import Adam\n"
-            "x = torch.zeros(3, requires_grad=True); o = Adam([x], lr=0.1)\n"
-            "(x - 1).pow(2).sum().backward(); o.step()\n"
-            "R = roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, 1.0]))\n"
-            "assert abs(float(R[0, 1]) + 0.8414709848) < 1e-6, R\n"
-            "print('torch._dynamo' in sys.modules)\n"
-            "import torch._dynamo; print(torch._dynamo.disable is not None)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["False", "True"]

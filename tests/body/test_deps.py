@@ -1,12 +1,20 @@
 """body/deps.py: Anny and roma without their costly side imports, with the same arithmetic."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
 import torch
 
 from phorhum_cli.body.deps import import_roma, rigid_homogeneous
+
+
+def _fresh_python(code: str, timeout: int = 300, **kw) -> list[str]:
+    """Run ``code`` in a new interpreter (so nothing is imported yet); its stdout's words."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, **kw)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
 
 
 def test_rigid_homogeneous_is_romas_bit_for_bit():
@@ -21,6 +29,21 @@ def test_rigid_homogeneous_is_romas_bit_for_bit():
     g_ours = torch.autograd.grad((ours * w).sum(), [R, t])
     g_ref = torch.autograd.grad((ref * w).sum(), [R, t])
     assert all(torch.equal(a, b) for a, b in zip(g_ours, g_ref))
+
+
+def test_fit_imports_no_dynamo():
+    """Anny, roma and the fit's optimiser leave torch._dynamo unimported (1.7 s of start-up)."""
+    code = ("import sys, torch\n"
+            "from phorhum_cli.body.deps import import_anny, import_roma\n"
+            "import_anny(); roma = import_roma()\n"
+            "from phorhum_cli.body.adam import Adam\n"
+            "x = torch.zeros(3, requires_grad=True); o = Adam([x], lr=0.1)\n"
+            "(x - 1).pow(2).sum().backward(); o.step()\n"
+            "R = roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, 1.0]))\n"
+            "assert abs(float(R[0, 1]) + 0.8414709848) < 1e-6, R\n"
+            "print('torch._dynamo' in sys.modules)\n"
+            "import torch._dynamo; print(torch._dynamo.disable is not None)\n")
+    assert _fresh_python(code) == ["False", "True"]
 
 
 def test_posing_a_body_imports_no_sympy():
@@ -39,9 +62,7 @@ def test_posing_a_body_imports_no_sympy():
             "import anny.utils.kinematics as k, roma\n"
             "R = roma.random_rotmat((3, 5)); t = torch.randn(3, 5, 3)\n"
             "print(bool(torch.equal(k._rigid(R, t), roma.Rigid(R, t).to_homogeneous())))\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["False", "False", "True"]
+    assert _fresh_python(code, timeout=600) == ["False", "False", "True"]
 
 
 def test_mediapipe_defers_pyplot():
@@ -52,7 +73,4 @@ def test_mediapipe_defers_pyplot():
             "print('matplotlib.font_manager' in sys.modules)\n"
             "import matplotlib.pyplot as plt\n"
             "fig = plt.figure(); print(type(fig).__name__, 'matplotlib.font_manager' in sys.modules)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                         env={**__import__("os").environ, "MPLBACKEND": "Agg"})
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["False", "Figure", "True"]
+    assert _fresh_python(code, env={**os.environ, "MPLBACKEND": "Agg"}) == ["False", "Figure", "True"]
