@@ -223,6 +223,13 @@ class MeshConfig:
     """How far (share of the matte's side) the surface may reach past the matte's 0.5 contour."""
     silhouette_blend: float = 0.02
     """Width (m) over which the field's surface and the cone's meet (a smooth maximum; 0: max)."""
+    precision: str = "auto"
+    """Arithmetic of f's hidden layers while meshing: ``fp32``; ``bf16`` (bfloat16 products with
+    the input layers in float32, ``ImplicitField._forward_frozen_bf16``); ``auto`` = bf16 where
+    the CPU multiplies bfloat16 natively (AVX512-BF16 or AMX, ``model.fields.bf16_native``),
+    else fp32. Normals, colours and everything trained stay float32. On the example photo
+    (shipped network, 256^3): vertices 0.1 mm from the fp32 mesh's (Chamfer-L1; README "Speed"),
+    the octree's MLP ~2.5x faster on this machine's 2 cores."""
 
     def __post_init__(self) -> None:
         r = self.resolution
@@ -235,3 +242,4 @@ class MeshConfig:
         _check(self.refine_band >= 0, "refine_band must be >= 0")
         _check(0.0 <= self.silhouette_margin < 0.5, f"silhouette_margin {self.silhouette_margin} must be in [0, 0.5)")
         _check(self.silhouette_blend >= 0.0, f"silhouette_blend {self.silhouette_blend} must be >= 0")
+        _check(self.precision in ("auto", "fp32", "bf16"), f"precision {self.precision!r} must be auto, fp32 or bf16")

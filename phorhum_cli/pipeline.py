@@ -85,6 +85,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
     from .geometry.octree import Prior, extract_mesh
     from .io.images import square_resize
     from .io.memory import keep_freed_memory
+    from .model.fields import bf16_native
 
     keep_freed_memory()  # query batches reuse freed buffers instead of faulting pages in again
 
@@ -123,7 +124,12 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         if s < 0:
             grow, carve = carve, grow
         prior = Prior(body.distance, abs(s) * grow, abs(s) * carve, hull=hull, blend=mesh_cfg.silhouette_blend)
-    mesh = extract_mesh(sdf, mesh_cfg, progress=progress, prior=prior)
+    bf16 = mesh_cfg.precision == "bf16" or (mesh_cfg.precision == "auto" and device.type == "cpu" and bf16_native())
+    model.field.frozen_bf16 = bf16
+    try:
+        mesh = extract_mesh(sdf, mesh_cfg, progress=progress, prior=prior)
+    finally:
+        model.field.frozen_bf16 = False
     mesh.vertices, mesh.faces = drop_floaters(mesh.vertices, mesh.faces, body=body)
     t2 = time.perf_counter()
     V = len(mesh.vertices)
@@ -152,7 +158,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         code=enc.code[0].detach().cpu().numpy().astype(np.float32), image=crop,
         timings={"encode_s": t1 - t0, "octree_s": t2 - t1, "colour_s": t3 - t2},
         stats={"queries": mesh.stats.queries, "dense_queries": mesh.stats.dense_queries,
-               "silhouette": hull is not None,
+               "silhouette": hull is not None, "precision": "bf16" if bf16 else "fp32",
                "body_band_queries": mesh.stats.prior_queries,
                "full_grid_fraction": mesh.stats.queries / (mesh_cfg.resolution + 1) ** 3,
                "query_fraction": mesh.stats.fraction, "vertices": V, "faces": int(len(mesh.faces))},

@@ -20,6 +20,15 @@ def positional_encoding(x: torch.Tensor, n_freqs: int) -> torch.Tensor:
     return torch.cat([x, torch.sin(xf), torch.cos(xf)], dim=-1)
 
 
+def bf16_native() -> bool:
+    """Whether this CPU multiplies bfloat16 natively (oneDNN's check: AVX512-BF16 or AMX);
+    without it bfloat16 products are emulated and slower than float32."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
 FROZEN_CHUNK = 8192
 """Points per chunk of the no-grad field: (8192, 256) layers run at MKL's full speed here and the
 buffers (~15 MB for ``small``) stay small."""
@@ -95,6 +104,9 @@ class ImplicitField(nn.Module):
         self.register_buffer("axes", torch.tensor(cfg.prior_axes, dtype=torch.float32), persistent=False)
         self.residual_scale = 1.0
         """1: the SDF is prior + f; 0: the prior alone (evaluation of what f adds; not saved)."""
+        self.frozen_bf16 = False
+        """Run :meth:`_forward_frozen`'s hidden layers in bfloat16 (not saved; meshing sets it
+        where the CPU multiplies bfloat16 natively, :func:`bf16_native`)."""
 
     def forward(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
                 center: torch.Tensor, body: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -139,6 +151,8 @@ class ImplicitField(nn.Module):
         per batch: the layers write into two (chunk, width) buffers in place, the skip
         connection's concatenation is a buffer whose tail holds f's input, and its 1/sqrt(2) is
         the matmul's alpha. Same outputs as :meth:`forward` to fp32 rounding (tests check)."""
+        if self.frozen_bf16 and self.skip_at >= 1 and feats.dtype == torch.float32:
+            return self._forward_frozen_bf16(feats, xn, x_metric, center, body)
         N, dt, dev = feats.shape[0], feats.dtype, feats.device
         W = self.cfg.mlp_width
         sdf = feats.new_empty(N)
@@ -164,16 +178,98 @@ class ImplicitField(nn.Module):
                 F.silu(out, inplace=True)
                 h = out
             o = torch.addmm(self.out.bias, h, self.out.weight.t(), out=ws["o"][:n])  # (n, 4)
-            res = o[:, 0]
-            if self.cfg.prior == "body":
-                prior = body[s:e, 0]
-                res = bound_residual(res, self.cfg)
-            else:
-                q = (x_metric[s:e] - center) / self.axes
-                prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
-            torch.add(prior, res, alpha=self.residual_scale, out=sdf[s:e])
-            torch.sigmoid(o[:, 1:], out=albedo[s:e])
+            self._write_outputs(o, s, e, x_metric, center, body, sdf, albedo)
         return sdf, albedo
+
+    def _write_outputs(self, o: torch.Tensor, s: int, e: int, x_metric: torch.Tensor, center: torch.Tensor,
+                       body: torch.Tensor | None, sdf: torch.Tensor, albedo: torch.Tensor) -> None:
+        """The last layer's output o (n, 4) float32 of points s:e -> sdf[s:e], albedo[s:e]."""
+        res = o[:, 0]
+        if self.cfg.prior == "body":
+            prior = body[s:e, 0]
+            res = bound_residual(res, self.cfg)
+        else:
+            q = (x_metric[s:e] - center) / self.axes
+            prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
+        torch.add(prior, res, alpha=self.residual_scale, out=sdf[s:e])
+        torch.sigmoid(o[:, 1:], out=albedo[s:e])
+
+    def _forward_frozen_bf16(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
+                             center: torch.Tensor, body: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`_forward_frozen` with every product in bfloat16 (oneDNN sums in float32).
+
+        f's input is split into two bfloat16 parts, hi = bf16(x) and lo = bf16(x - hi), read by
+        the first and the skip layer with the same weights (W x = W hi + W lo to ~16 bits): the
+        input rounded to bfloat16's 8 bits was most of the error (the body distance and the
+        Fourier features most). On the shipped network at the example photo's surface (+-3 mm):
+        SDF error rms 0.14 mm with the input rounded, against 7.8 mm voxels at 256^3 (README
+        "Speed" has the mesh-level numbers for this split form).
+
+        Why: on a CPU with native bfloat16 products (AVX512-BF16, AMX) the layers run ~3x
+        faster than in float32 (2 cores here: 0.30 vs 0.98 s for 173k points)."""
+        N, dev = feats.shape[0], feats.device
+        W, D = self.cfg.mlp_width, self.in_dim
+        sdf = feats.new_empty(N)
+        albedo = feats.new_empty(N, 3)
+        n0 = min(N, FROZEN_CHUNK)
+        ws = self._workspace(n0, torch.float32, dev)
+        wb = self._workspace_bf16(n0, dev)
+        layers, out_t, out_b = self._bf16_layers()
+        for s in range(0, N, FROZEN_CHUNK):
+            e = min(s + FROZEN_CHUNK, N)
+            n = e - s
+            x32 = ws["cat"][:n, W:]  # (n, D) float32 input
+            self._write_inputs(x32, ws, feats[s:e], xn[s:e], None if body is None else body[s:e])
+            cat = wb["cat"][:n]  # (n, W + 2D) bfloat16 = [h, hi, lo] of the skip layer
+            hi, lo = cat[:, W:W + D], cat[:, W + D:]
+            hi.copy_(x32)
+            lo.copy_(x32.sub_(hi))
+            h, pong = cat[:, W:], 0
+            for i, (weight_t, bias) in enumerate(layers):
+                if i + 1 == self.skip_at:
+                    out = cat[:, :W]
+                else:
+                    out, pong = wb["ab"][pong, :n], 1 - pong
+                torch.addmm(bias, cat if i == self.skip_at else h, weight_t, out=out)
+                F.silu(out, inplace=True)
+                h = out
+            o = torch.addmm(out_b, h, out_t, out=wb["o"][:n]).float()  # (n, 4)
+            self._write_outputs(o, s, e, x_metric, center, body, sdf, albedo)
+        return sdf, albedo
+
+    def _bf16_layers(self) -> tuple:
+        """The layers as :meth:`_forward_frozen_bf16` multiplies them, in bfloat16: ([(weight.t(),
+        bias)] of the hidden layers, the first and the skip layer's input columns twice (hi,
+        lo), the skip layer scaled by 1/sqrt 2; the output layer's weight.t() and bias). Cached
+        while the parameters are unchanged (same storage and autograd version)."""
+        params = [p for l in [*self.layers, self.out] for p in (l.weight, l.bias)]
+        key = tuple((p.data_ptr(), p._version) for p in params)
+        cache = getattr(self, "_bf16", None)
+        if cache is not None and cache[0] == key:
+            return cache[1]
+        W, bf = self.cfg.mlp_width, torch.bfloat16
+        with torch.no_grad():
+            layers = []
+            for i, l in enumerate(self.layers):
+                w = l.weight
+                if i == 0:
+                    w = torch.cat([w, w], 1)
+                elif i == self.skip_at:
+                    w = torch.cat([w, w[:, W:]], 1) / math.sqrt(2.0)
+                layers.append((w.to(bf).t(), l.bias.to(bf)))
+            built = (layers, self.out.weight.to(bf).t(), self.out.bias.to(bf))
+        self._bf16 = (key, built)
+        return built
+
+    def _workspace_bf16(self, n: int, device: torch.device) -> dict[str, torch.Tensor]:
+        """bfloat16 buffers of :meth:`_forward_frozen_bf16` (grown, never shrunk)."""
+        wb = getattr(self, "_wsb", None)
+        if wb is None or wb["ab"].shape[1] < n or wb["ab"].device != device:
+            W = self.cfg.mlp_width
+            mk = lambda *shape: torch.empty(*shape, dtype=torch.bfloat16, device=device)  # noqa: E731
+            wb = {"cat": mk(n, W + 2 * self.in_dim), "ab": mk(2, n, W), "o": mk(n, 4)}
+            self._wsb = wb
+        return wb
 
     def _workspace(self, n: int, dtype: torch.dtype, device: torch.device) -> dict[str, torch.Tensor]:
         """Buffers for :meth:`_forward_frozen`, kept between calls (grown, never shrunk)."""

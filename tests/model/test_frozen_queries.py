@@ -88,3 +88,51 @@ def test_body_closest_points_split_over_threads_are_the_same(sphere_body, monkey
     near = np.abs(ref) < 0.25
     assert np.abs(d[near] - ref[near]).max() < 5e-3  # icosphere facets
     assert np.all(d[~near & (ref > 0)] >= 0.24)
+
+
+@pytest.mark.parametrize("prior", ["ellipsoid", "body"])
+def test_bf16_meshing_path_is_close_to_float32_and_its_input_split_matters(prior, sphere_body, monkeypatch):
+    """The bfloat16 frozen path (meshing): within 1 % of the SDF's spread of the float32 path,
+    and its hi/lo input split at most 60 % of the error of the same network run in plain bfloat16."""
+    import copy
+
+    monkeypatch.setattr(fields, "FROZEN_CHUNK", 96)  # 1,000 points cross chunk boundaries
+    torch.manual_seed(3)
+    cfg = ModelConfig(name="t", image_size=32, enc_channels=(8, 16, 16), dec_channels=(16,), feature_dim=8,
+                      mlp_width=64, mlp_depth=4, pe_freqs=4, shading_width=16, shading_depth=2, prior=prior,
+                      feature_interp="bspline")
+    m = build_model(cfg).eval()
+    torch.nn.init.normal_(m.field.out.weight, 0.0, 0.3)
+    enc = m.encode(torch.rand(1, 3, 32, 32))
+    enc.features = enc.features.detach()
+    enc.body = [sphere_body] if prior == "body" else None
+    p = _points(1000, seed=4)
+    with torch.no_grad():
+        ref, alb_ref = m.query(enc, p)
+        m.field.frozen_bf16 = True
+        sdf, alb = m.query(enc, p)
+        sdf2, _ = m.query(enc, p[:, :50])  # buffers reused by a smaller call
+        m.field.frozen_bf16 = False
+        again = m.query_sdf(enc, p)
+        # the same residual with every tensor in bfloat16 (the autograd path's arithmetic)
+        plain = copy.deepcopy(m.field).to(torch.bfloat16)
+        z = m.sample_features(enc, p)[0]
+        x = p[0]
+        bfeat = sphere_body.features(x) if prior == "body" else None
+        with torch.enable_grad():  # the autograd forward (no frozen path)
+            sdf_plain, _ = plain(z.bfloat16(), camera.normalise_points(x).bfloat16(), x.bfloat16(),
+                                 m.center.bfloat16(), None if bfeat is None else bfeat.bfloat16())
+    spread = float(ref.std())
+    err = float((sdf - ref).abs().max())
+    err_plain = float((sdf_plain.float().detach() - ref[0]).pow(2).mean().sqrt())
+    err_rms = float((sdf - ref).pow(2).mean().sqrt())
+    assert spread > 1e-2
+    assert 0.0 < err < 0.01 * spread, (err, spread)
+    assert float((alb - alb_ref).abs().max()) < 0.01
+    assert float((sdf2 - sdf[:, :50]).abs().max()) < 1e-6
+    assert err_rms < 0.6 * err_plain, (err_rms, err_plain)
+    assert torch.equal(again, ref)  # switched back, float32 again
+
+
+def test_bf16_native_is_a_bool():
+    assert isinstance(fields.bf16_native(), bool)
