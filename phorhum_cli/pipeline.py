@@ -240,11 +240,12 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                 resolution: int = 256, device: str = "auto", fmt: str = "glb", detect: bool = True,
                 texture: bool = False, texture_size: int = 2048, overwrite: bool = False,
                 progress: ProgressFn | None = None, model=None, albedo: str = "photo",
-                silhouette: bool = False) -> dict:
+                silhouette: bool = False, precision: str = "auto") -> dict:
     """Reconstruct ``image_path`` into ``out_dir/<stem>/``; return the result record (result.json).
 
     ``silhouette``: keep the surface inside the cone of the detector's matte
-    (``MeshConfig.silhouette``; off by default, see there).
+    (``MeshConfig.silhouette``; off by default, see there). ``precision``: the meshing's
+    arithmetic (``MeshConfig.precision``: auto, fp32 or bf16).
 
     ``albedo``: ``photo`` (the seen side de-lit from the full-resolution photo,
     :mod:`phorhum_cli.texture.photo_albedo`) or ``network`` (the albedo field alone) for the
@@ -265,7 +266,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     from .texture.photo_albedo import check_source
 
     check_source(albedo)
-    mesh_cfg = MeshConfig(resolution=resolution, silhouette=silhouette)
+    mesh_cfg = MeshConfig(resolution=resolution, silhouette=silhouette, precision=precision)
     image_path = Path(image_path)
     image = load_image(image_path)
     out_root = check_writable_dir(out_dir)
@@ -420,7 +421,8 @@ GROUP_FORMAT = "phorhum-group/1"
 def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", checkpoint: str | Path | None = None,
                       resolution: int = 256, device: str = "auto", fmt: str = "glb", texture: bool = False,
                       texture_size: int = 2048, overwrite: bool = False, progress: ProgressFn | None = None,
-                      model=None, config=None, fov_y_deg: float | None = None, albedo: str = "photo") -> dict:
+                      model=None, config=None, fov_y_deg: float | None = None, albedo: str = "photo",
+                      precision: str = "auto") -> dict:
     """Reconstruct every person of a group photo; return the group record (group.json).
 
     People are found by ``detect.crop_group`` (``config``: its ``GroupConfig`` thresholds) and
@@ -442,6 +444,7 @@ def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", check
     from .io.checkpoints import load_model, resolve_device
     from .io.images import check_writable_dir, load_image, save_png
 
+    MeshConfig(resolution=resolution, precision=precision)  # a bad setting fails before anything is written
     image_path = Path(image_path)
     image = load_image(image_path)
     out_root = check_writable_dir(out_dir)
@@ -485,7 +488,7 @@ def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", check
     for p in people:
         rec = reconstruct(group_dir / p["crop"], out_root, checkpoint=checkpoint, resolution=resolution,
                           device=device, fmt=fmt, detect=False, texture=texture, texture_size=texture_size,
-                          overwrite=overwrite, progress=progress, model=model, albedo=albedo)
+                          overwrite=overwrite, progress=progress, model=model, albedo=albedo, precision=precision)
         p["result"] = Path(rec["out_dir"]).name
         p["stats"], p["seconds"] = rec["stats"], round(sum(rec["timings"].values()), 2)
         p["placement"] = person_placement(p["transform"], cam, _result_vertices(rec["out_dir"]),

@@ -27,6 +27,7 @@ def reconstruct(
     min_height: float = typer.Option(64.0, "--min-height", help="With --all: skip people shorter than this, pixels."),
     silhouette: bool = typer.Option(False, "--silhouette/--no-silhouette", help="Keep the surface inside the cone of the detector's matte (no surface where the photo shows background; the cut sides can show the matte's staircase edge from the side)."),
     albedo: str = typer.Option("photo", "--albedo", help="photo: the seen side de-lit from the full-resolution photo (I / s(n, l)), the network's colour-matched albedo elsewhere; network: the albedo field alone."),
+    precision: str = typer.Option("auto", "--precision", help="Arithmetic of the meshing's network queries: auto (bfloat16 where the CPU multiplies it natively, else fp32), fp32 or bf16. Normals and colours are always fp32."),
     fov: Optional[float] = typer.Option(None, "--fov", help="With --all: the group photo's vertical field of view in degrees "
                                         "(default phorhum's 43.6), for the people's placement in group.json."),
 ) -> None:
@@ -62,7 +63,7 @@ def reconstruct(
                 grp = reconstruct_group(image, out, checkpoint=checkpoint, resolution=resolution, device=device,
                                         fmt=fmt, texture=texture, texture_size=texture_size, overwrite=overwrite,
                                         progress=cb, model=model, config=cfg, fov_y_deg=fov,
-                                        albedo=albedo)
+                                        albedo=albedo, precision=precision)
             console.print(f"{image}: {grp['count']} {'person' if grp['count'] == 1 else 'people'}"
                           f"{', skipped ' + str(len(grp['skipped'])) if grp['skipped'] else ''} -> {grp['out_dir']}")
             for s in grp["skipped"]:
@@ -78,7 +79,7 @@ def reconstruct(
         with progress_callback() as cb:
             rec = run(image, out, checkpoint=checkpoint, resolution=resolution, device=device, fmt=fmt,
                       detect=detect, texture=texture, texture_size=texture_size, overwrite=overwrite,
-                      progress=cb, model=model, albedo=albedo, silhouette=silhouette)
+                      progress=cb, model=model, albedo=albedo, silhouette=silhouette, precision=precision)
         st, tm = rec["stats"], rec["timings"]
         table.add_row(str(image), f"{st['vertices']:,}", f"{st['faces']:,}",
                       f"{st['queries']:,} ({100 * st['query_fraction']:.1f} %)",

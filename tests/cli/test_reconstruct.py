@@ -46,6 +46,9 @@ def test_reconstruct_writes_readable_files(tmp_path, tiny_checkpoint, person_ima
             assert Image.open(out / f"preview_{side}_{kind}.png").size == (512, 512)
     s = np.load(out / "surface.npz")
     assert s["vertices"].shape[1] == 3 and s["code"].shape == (16,)
+    from phorhum_cli.model.fields import bf16_native
+
+    assert rec["stats"]["precision"] == ("bf16" if bf16_native() else "fp32")  # --precision auto
     # no temporary leftovers beside the result
     assert sorted(p.name for p in tmp_path.iterdir()) == ["person"]
 
@@ -155,3 +158,6 @@ def test_bad_format_and_resolution(tmp_path, tiny_checkpoint, person_image):
     assert r.returncode == 2 and "fbx" in r.stderr
     r = run("reconstruct", person_image, "-c", tiny_checkpoint, "--no-detect", "-o", tmp_path / "o", "-r", "100")
     assert r.returncode == 2 and "power of two" in r.stderr
+    r = run("reconstruct", person_image, "-c", tiny_checkpoint, "--no-detect", "-o", tmp_path / "o", "--precision", "fp16")
+    assert r.returncode == 2 and "fp16" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
