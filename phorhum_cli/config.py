@@ -224,12 +224,15 @@ class MeshConfig:
     silhouette_blend: float = 0.02
     """Width (m) over which the field's surface and the cone's meet (a smooth maximum; 0: max)."""
     precision: str = "auto"
-    """Arithmetic of f's hidden layers while meshing: ``fp32``; ``bf16`` (bfloat16 products with
-    the input layers in float32, ``ImplicitField._forward_frozen_bf16``); ``auto`` = bf16 where
-    the CPU multiplies bfloat16 natively (AVX512-BF16 or AMX, ``model.fields.bf16_native``),
-    else fp32. Normals, colours and everything trained stay float32. On the example photo
-    (shipped network, 256^3): vertices 0.1 mm from the fp32 mesh's (Chamfer-L1; README "Speed"),
-    the octree's MLP ~2.5x faster on this machine's 2 cores."""
+    """Arithmetic of f's layers in the octree and the colour pass of ``reconstruct``: ``fp32``;
+    ``bf16``: bfloat16 products summed in float32 (the octree: ``ImplicitField._forward_frozen_bf16``,
+    its input split into two bfloat16 parts; the colour pass: torch's autocast), the body,
+    feature and Fourier inputs computed in float32; ``auto``: bf16 where the CPU multiplies
+    bfloat16 natively (AVX512-BF16 or AMX, ``model.fields.bf16_native``), else fp32. Training stays
+    float32; ``evaluate`` meshes the way ``reconstruct`` does. On the example photo (shipped network, 256^3):
+    vertices 0.16 mm from the fp32 mesh's (Chamfer-L1), normals 0.16 deg from fp32's on
+    average; the octree's MLP 2.2-3x and the colour pass 1.6-2x faster on this machine's 2 cores
+    (README "Speed")."""
 
     def __post_init__(self) -> None:
         r = self.resolution

@@ -61,7 +61,7 @@ def _batched_query(model, enc, points: np.ndarray, device, batch: int, normals: 
         p = torch.from_numpy(points[i:i + batch]).float().to(device)[None]  # (1, n, 3)
         if normals:
             sdf, alb, grad = model.query_with_normals(enc, p)
-            outs.append((alb[0].detach().cpu().numpy(), grad[0].detach().cpu().numpy(),
+            outs.append((alb[0].detach().float().cpu().numpy(), grad[0].detach().float().cpu().numpy(),
                          sdf[0].detach().float().cpu().numpy().reshape(-1)))
         else:
             with torch.no_grad():
@@ -134,7 +134,11 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
     t2 = time.perf_counter()
     V = len(mesh.vertices)
     if V:
-        albedo, grad, d_net = _batched_query(model, enc, mesh.vertices, device, NORMALS_BATCH, normals=True)
+        # bf16: the colour pass's layers in bfloat16 too (autocast; the body, feature and Fourier
+        # inputs stay float32): on the example photo 0.37-0.49 s instead of 0.77-0.80 s, normals
+        # 0.16 deg from float32's on average (99th percentile 0.8 deg), albedo 0.0008 (max 0.004)
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+            albedo, grad, d_net = _batched_query(model, enc, mesh.vertices, device, NORMALS_BATCH, normals=True)
         nrm = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-8)
         if hull is not None:  # where the cone made the surface, its normal is the cone's: blended
             # with the field's by the smooth maximum's gradient weights

@@ -23,14 +23,19 @@ def test_bf16_mesh_lies_on_the_float32_mesh():
     b = reconstruct_image(m, img, MeshConfig(resolution=64, precision="bf16"))
     assert a.stats["precision"] == "fp32" and b.stats["precision"] == "bf16"
     assert len(a.faces) > 1000
-    d = np.r_[cKDTree(b.vertices).query(a.vertices)[0], cKDTree(a.vertices).query(b.vertices)[0]]
+    da, nn = cKDTree(b.vertices).query(a.vertices)
+    d = np.r_[da, cKDTree(a.vertices).query(b.vertices)[0]]
     voxel = float((a.vertices.max(0) - a.vertices.min(0)).max()) / 64
     assert d.mean() < 0.02 * voxel, (d.mean(), voxel)  # ~0.1 mm on a ~2 cm voxel
     assert np.percentile(d, 99) < 0.2 * voxel
     assert d.max() < voxel  # where the surface nearly touches itself a cell may flip
     assert m.field.frozen_bf16 is False  # meshing switched it back
-    # normals and colours stay float32: the same field, the same vertices' normals
-    assert np.allclose(np.linalg.norm(b.normals, axis=1), 1.0, atol=1e-4)
+    # the colour pass in bfloat16 too: normals and albedo of the nearest vertex as in float32
+    assert b.normals.dtype == np.float32 and np.allclose(np.linalg.norm(b.normals, axis=1), 1.0, atol=1e-4)
+    close = da < 0.01 * voxel
+    ang = np.degrees(np.arccos(np.clip((a.normals[close] * b.normals[nn[close]]).sum(1), -1.0, 1.0)))
+    assert close.mean() > 0.5 and ang.mean() < 1.0, (close.mean(), ang.mean())
+    assert np.abs(a.albedo[close] - b.albedo[nn[close]]).mean() < 0.01
 
 
 def test_precision_is_checked():
