@@ -5,7 +5,8 @@ at a previous version, measured in one run; prints Markdown tables (see README).
     python benchmarks/reconstruct.py --runs 1 --baseline none
     python benchmarks/reconstruct.py --presets small,paper # + random-weight network table
 
-1. fp32 matmul peak of this process (2048^2 matmuls, torch's thread count).
+1. fp32 matmul peak of this process (2048^2 matmuls, torch's thread count); bfloat16's beside it
+   (``reconstruct`` meshes in bfloat16 where the CPU multiplies it natively: MeshConfig.precision).
 2. Whole processes, for this tree and for ``--baseline`` (a git revision, checked out into a
    temporary worktree and run from there with the same virtual environment): ``--runs`` runs of
    ``phorhum reconstruct IMAGE`` untextured and with ``--texture``, interleaved (run 1 of every
@@ -59,13 +60,13 @@ def _usage() -> tuple[float, float, float]:
     return time.perf_counter(), r.ru_utime, r.ru_stime
 
 
-def matmul_peak(n: int = 2048, reps: int = 5) -> tuple[float, float]:
-    """fp32 GFLOP/s of an n x n matmul in this process: per wall second, and per CPU second
-    (user + system over all threads: on a loaded machine the ratio to this one still means
-    something)."""
+def matmul_peak(n: int = 2048, reps: int = 5, dtype=None) -> tuple[float, float]:
+    """fp32 (or ``dtype``) GFLOP/s of an n x n matmul in this process: per wall second, and per
+    CPU second (user + system over all threads: on a loaded machine the ratio to this one still
+    means something)."""
     import torch
 
-    a, b = torch.randn(n, n), torch.randn(n, n)
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     a @ b
     t0 = _usage()
     for _ in range(reps):
@@ -138,7 +139,8 @@ def stages(image: str, texture: bool, cli_args: list[str]) -> dict:
     cfg = model.cfg
     return {"stages": acc, "queries": stats.get("queries"), "faces": stats.get("faces"),
             "flops_per_query": mlp_flops_per_point(cfg, model.field.in_dim), "module": phorhum_cli.__file__,
-            "threads": torch.get_num_threads(), "peak": matmul_peak()}
+            "threads": torch.get_num_threads(), "peak": matmul_peak(),
+            "peak_bf16": matmul_peak(dtype=torch.bfloat16), "precision": stats.get("precision", "fp32")}
 
 
 # ---------------------------------------------------------------------------- whole process
@@ -226,10 +228,12 @@ def main() -> None:
         Path(args.stages_json).write_text(json.dumps(stages(image, True, cli_args)))
         return
 
+    import torch
+
     peak, peak_cpu = matmul_peak()
     print(f"machine load (1 / 5 / 15 min): {' / '.join(f'{x:.1f}' for x in os.getloadavg())}; "
           f"{os.cpu_count()} CPUs; fp32 matmul peak of this process {peak:.1f} GFLOP/s "
-          f"({peak_cpu:.1f} per CPU second)\n")
+          f"({peak_cpu:.1f} per CPU second), bfloat16 {matmul_peak(dtype=torch.bfloat16)[0]:.1f} GFLOP/s\n")
     versions = [("now", ROOT)]
     if args.baseline != "none":
         versions.insert(0, (f"before ({args.baseline})", worktree(args.baseline)))
@@ -301,7 +305,9 @@ def main() -> None:
         print(f"- {name}: {q:,} SDF queries ({100 * q / 257 ** 3:.2f} % of 257³), {s['faces']:,} faces; octree stage "
               f"{gf:.1f} GFLOP/s of f's MLP = {100 * gf / pk:.0f} % of that process's matmul peak "
               f"({pk:.1f} GFLOP/s, {s['threads']} threads); per CPU second {gf_cpu:.1f} = {100 * gf_cpu / pk_cpu:.0f} % "
-              f"of {pk_cpu:.1f}; code from {Path(s['module']).parent.parent}")
+              f"of {pk_cpu:.1f}; the MLP in {s.get('precision', 'fp32')}, beside a bfloat16 matmul peak of "
+              f"{s['peak_bf16'][0]:.1f} GFLOP/s ({100 * gf / s['peak_bf16'][0]:.0f} % of it); "
+              f"code from {Path(s['module']).parent.parent}")
     if args.presets:
         print()
         presets_table(args.presets.split(","), peak)
