@@ -25,6 +25,12 @@ class TrainConfig:
     """Learning rate factor applied every ``lr_decay_steps`` (smoothly: lr0 * decay^(step/steps))."""
     lr_decay_steps: int = 50_000
     """Steps over which the learning rate shrinks by ``lr_decay`` (the paper: 50k)."""
+    warmup_steps: int = 0
+    """The learning rate rises linearly from lr / warmup_steps to its schedule over this many
+    first steps (0: none). For a run that starts from trained weights (``--init``) with Adam's
+    moments at zero: every run restarted that way so far scored worse 300 steps in than where it
+    started (README "Training"), and Adam's first steps move every weight by ~lr whatever its
+    gradient."""
     seed: int = 0
     """Seed of the initial weights, the data order, and every per-example random draw."""
 
@@ -120,6 +126,7 @@ class TrainConfig:
         _check(self.batch_size >= 1, f"batch_size {self.batch_size} must be >= 1 (use --batch-size)")
         _check(self.lr > 0, "lr must be > 0")
         _check(0 < self.lr_decay <= 1, "lr_decay must be in (0, 1]")
+        _check(self.warmup_steps >= 0, "warmup_steps must be >= 0")
         _check(self.lr_decay_steps >= 1 and self.g1_ramp_steps >= 1,
                "lr_decay_steps and g1_ramp_steps must be >= 1")
         _check(min(self.n_surface, self.n_near, self.n_uniform) >= 1,
@@ -176,8 +183,10 @@ class TrainConfig:
         return self.w_g1_start + f * (self.w_g1_end - self.w_g1_start)
 
     def lr_at(self, step: int) -> float:
-        """Learning rate at ``step``: lr * lr_decay^(step / lr_decay_steps)."""
-        return self.lr * self.lr_decay ** (step / self.lr_decay_steps)
+        """Learning rate at ``step``: lr * lr_decay^(step / lr_decay_steps), times
+        (step + 1) / warmup_steps during the warm-up."""
+        warm = min(1.0, (step + 1) / self.warmup_steps) if self.warmup_steps else 1.0
+        return warm * self.lr * self.lr_decay ** (step / self.lr_decay_steps)
 
     # (de)serialisation ---------------------------------------------------------------------
     def to_json(self) -> str:

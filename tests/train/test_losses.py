@@ -1,6 +1,7 @@
 """Each loss term on inputs with a known answer."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -111,6 +112,11 @@ def test_schedules_and_config_validation():
     assert cfg.g1_weight(10 * cfg.g1_ramp_steps) == 15.0
     assert cfg.lr_at(0) == pytest.approx(1e-4)
     assert cfg.lr_at(50_000) == pytest.approx(0.9e-4)
+    warm = dataclasses.replace(cfg, warmup_steps=100)
+    assert warm.lr_at(0) == pytest.approx(1e-6)
+    assert warm.lr_at(49) == pytest.approx(0.5e-4, rel=1e-3)
+    assert warm.lr_at(99) == pytest.approx(cfg.lr_at(99))
+    assert warm.lr_at(50_000) == pytest.approx(0.9e-4)
     assert TrainConfig.from_json(cfg.to_json()) == cfg
     with pytest.raises(ConfigError, match="batch_size"):
         TrainConfig(batch_size=0)
