@@ -202,11 +202,11 @@ class ImplicitField(nn.Module):
         the first and the skip layer with the same weights (W x = W hi + W lo to ~16 bits): the
         input rounded to bfloat16's 8 bits was most of the error (the body distance and the
         Fourier features most). On the shipped network at the example photo's surface (+-3 mm):
-        SDF error rms 0.14 mm with the input rounded, against 7.8 mm voxels at 256^3 (README
-        "Speed" has the mesh-level numbers for this split form).
+        SDF error rms 0.10 mm with the split, 0.14 mm with the input rounded, against 7.8 mm
+        voxels at 256^3 (README "Speed" has the mesh-level numbers).
 
-        Why: on a CPU with native bfloat16 products (AVX512-BF16, AMX) the layers run ~3x
-        faster than in float32 (2 cores here: 0.30 vs 0.98 s for 173k points)."""
+        Why: on a CPU with native bfloat16 products (AVX512-BF16, AMX) this runs 2.2-3x faster
+        than :meth:`_forward_frozen` in float32 (2 cores here: 0.50 vs 1.1-1.6 s for 173k points)."""
         N, dev = feats.shape[0], feats.device
         W, D = self.cfg.mlp_width, self.in_dim
         sdf = feats.new_empty(N)
