@@ -15,6 +15,8 @@ at a previous version, measured in one run; prints Markdown tables (see README).
 3. One in-process run per version with ``--texture`` whose stages (detect, fit, encode, octree,
    colour, previews, photo albedo, light fit, avatar rig, bake, the rest = loading and writing)
    are timed with
+   (``floaters``: the connected components of the mesh, and the first ``import trimesh`` of the
+   run, ~0.6 s, which a later stage would pay otherwise; it used to count as octree time)
    ``getrusage`` (all threads): wall, user, system. The octree row also gives the SDF queries
    and their throughput in GFLOP/s of f's MLP, beside the matmul peak of step 1.
 
@@ -42,7 +44,7 @@ STAGES = [("phorhum_cli.pipeline", "find_person_crop", "detect"),
           ("phorhum_cli.body.photo", "fit_crop", "fit"),
           ("phorhum_cli.body.field", "body_sdf", "fit"),
           ("phorhum_cli.geometry.octree", "extract_mesh", "octree"),
-          ("phorhum_cli.pipeline", "drop_floaters", "octree"),
+          ("phorhum_cli.pipeline", "drop_floaters", "floaters"),
           ("phorhum_cli.pipeline", "_batched_query", "colour"),
           ("phorhum_cli.pipeline", "render_previews", "previews"),
           ("phorhum_cli.texture.photo_albedo", "attach_photo_albedo", "photo albedo"),
@@ -51,7 +53,7 @@ STAGES = [("phorhum_cli.pipeline", "find_person_crop", "detect"),
           ("phorhum_cli.texture", "bake_result_dir", "bake")]
 """(module, function, stage): what each stage of the in-process run is made of (the outermost
 wrapped call counts, so the encode inside bake counts as bake)."""
-ROWS = ["detect", "fit", "encode", "octree", "colour", "previews", "photo albedo", "light fit", "avatar", "bake",
+ROWS = ["detect", "fit", "encode", "octree", "floaters", "colour", "previews", "photo albedo", "light fit", "avatar", "bake",
         "rest", "total"]
 
 
@@ -95,9 +97,9 @@ def stages(image: str, texture: bool, cli_args: list[str]) -> dict:
     import importlib
     import inspect
 
+    import phorhum_cli  # first, as in the CLI: it keeps numpy's OpenBLAS on one thread
     import torch  # noqa: F401  (imported before timing starts, like the CLI's start-up)
 
-    import phorhum_cli
     from phorhum_cli import pipeline
 
     acc = {k: [0.0, 0.0, 0.0] for k in ROWS}
