@@ -125,7 +125,37 @@ class PhotoAlbedoConfig:
     default: on real photos the network's colour is the less reliable one (a dark suit came out
     grey-green), and trusting it halfway turns a 0.1 suit under a 0.5 network guess into 0.22."""
 
+    flatten_edge: float = 0.1
+    """Retinex flattening of the shading error (0: off): over the confidently seen surface, a
+    change of the de-lit luminance between neighbouring vertices smaller than this (in log
+    units, after ``flatten_smooth`` rounds of neighbour averaging) is put down to the estimated
+    shading, not to the albedo, and the shading is corrected by a smooth per-vertex factor that
+    removes it; larger changes (a print's edge, a garment's border) are kept. Within a region of
+    one albedo the de-lit photo then comes out even at its mean level. Measured on the generated
+    test split (benchmarks/albedo.py --stride 5, 20 examples, shipped weights, cached
+    reconstructions): front PSNR 17.23 -> 17.49 dB (better in 18 of 20), SSIM 0.752 -> 0.771
+    (17 of 20), back 9.60 -> 9.62; edge 0.2: 17.35 dB, SSIM 0.759."""
+    flatten_smooth: int = 2
+    """Neighbour-averaging rounds of the log luminance before its edges are classified."""
+    flatten_limit: float = 2.0
+    """The flattening may scale the shading by at most this factor up or down at any vertex."""
+    flatten_reach: float = 0.001
+    """Weight of the pull of the correction toward 1 (per vertex, against 1 per edge): sets how
+    far it reaches into the unseen side (~1 / sqrt of it, in edges) and each region's level
+    (0.01 / 0.001 / 0.0001: 17.44 / 17.46 / 17.45 dB at edge 0.1)."""
+
+    flatten_outside: float = 0.01
+    """Weight of the mesh edges off the confidently seen surface (against 1 on it), which only
+    carry the correction smoothly outward. At 1 the unseen side's smoothness, over more edges
+    than the seen side has, held the correction back (the test sphere's wrong shading half
+    removed; at 0.01 nearly all): 17.46 dB at 1, 17.51 at 0.1, 17.49 at 0.01 (SSIM 0.769 /
+    0.771 / 0.771) on the 20 test examples."""
+
     def __post_init__(self) -> None:
+        if not 0.0 < self.flatten_outside <= 1.0:
+            raise ConfigError(f"flatten_outside {self.flatten_outside} must be in (0, 1]")
+        if self.flatten_edge < 0 or self.flatten_smooth < 0 or self.flatten_limit < 1.0 or self.flatten_reach <= 0:
+            raise ConfigError("flatten_edge and flatten_smooth must be >= 0, flatten_limit >= 1, flatten_reach > 0")
         if not 0.0 <= self.network_colour_trust <= 1.0:
             raise ConfigError(f"network_colour_trust {self.network_colour_trust} must be in [0, 1]")
         if not 64 <= self.max_side <= 8192:
@@ -278,6 +308,10 @@ class PhotoAlbedo:
         if self.shading_scale != 1.0:
             self.shading = self.shading * np.float32(self.shading_scale)
             delit, w, clipped = self._seen(self.vertices)
+        self.flatten = self._flatten(delit, w, clipped) if cfg.flatten_edge > 0 else None
+        if self.flatten is not None:
+            self.shading = self.shading * self.flatten[:, None]
+            delit, w, clipped = self._seen(self.vertices)
         self.vertex_weight = w
         self.gain = self._gains(delit, np.where(clipped, 0.0, w))
         self._vertex_albedo = self._blend(delit, w, clipped, self.network_albedo * self.gain)
@@ -391,6 +425,54 @@ class PhotoAlbedo:
         ratio *= seen_s.sum(0) / np.maximum((seen_s * ratio[sel]).sum(0), 1e-9)
         lim = cfg.light_refit_limit
         return np.clip(ratio, 1.0 / lim, lim).astype(np.float32)
+
+    def _flatten(self, delit: np.ndarray, w: np.ndarray, clipped: np.ndarray) -> np.ndarray | None:
+        """(V,) float32 factor of the shading (``flatten_edge``), or None (too little seen).
+
+        Unknown: k (V,), the log of the factor. Every mesh edge (u, v) asks k_u - k_v = r_uv:
+        between two confidently seen, unclipped vertices r is the change of the (smoothed) log
+        de-lit luminance when it is below ``flatten_edge`` (shading error, to be removed) and 0
+        when above (an albedo edge, across which the shading is continuous); elsewhere r = 0 (the
+        factor varies smoothly into the unseen side). ``flatten_reach`` x k_v² pulls it toward 1.
+        Solved as sparse least squares (SuperLU on the normal equations)."""
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as spla
+
+        cfg = self.cfg
+        V = len(self.vertices)
+        conf = (w >= cfg.match_min_weight) & ~clipped
+        if conf.sum() < cfg.light_refit_min_vertices:
+            return None
+        lum = np.array([0.2126, 0.7152, 0.0722], np.float32)
+        L = np.log(np.maximum(delit @ lum, 1e-3)).astype(np.float64)
+        f = self.faces
+        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1)
+        key = np.unique(e[:, 0] * V + e[:, 1])  # one key per edge: 10x faster than unique(axis=0)
+        e = np.stack([key // V, key % V], 1)  # (E, 2) undirected edges
+        both = conf[e[:, 0]] & conf[e[:, 1]]
+        if cfg.flatten_smooth:
+            # neighbour averaging over the confidently seen vertices only
+            ec = e[both]
+            A = sp.coo_matrix((np.ones(2 * len(ec)), (np.r_[ec[:, 0], ec[:, 1]], np.r_[ec[:, 1], ec[:, 0]])),
+                              shape=(V, V)).tocsr() + sp.identity(V, format="csr")
+            deg = np.asarray(A.sum(1)).ravel()
+            Ls = np.where(conf, L, 0.0)
+            for _ in range(cfg.flatten_smooth):
+                Ls = np.where(conf, (A @ Ls) / deg, 0.0)
+        else:
+            Ls = L
+        g = Ls[e[:, 0]] - Ls[e[:, 1]]
+        r = np.where(both & (np.abs(g) < cfg.flatten_edge), g, 0.0)
+        E = len(e)
+        # edges off the confidently seen surface only carry the factor smoothly outward: weak, or
+        # the large unseen side's smoothness would flatten the seen side's correction instead
+        sw = np.where(both, 1.0, np.sqrt(cfg.flatten_outside))
+        D = sp.coo_matrix((np.r_[sw, -sw], (np.r_[np.arange(E), np.arange(E)], np.r_[e[:, 0], e[:, 1]])),
+                          shape=(E, V)).tocsc()
+        M = (D.T @ D + cfg.flatten_reach * sp.identity(V)).tocsc()
+        k = spla.splu(M).solve(D.T @ (sw * r))
+        lim = np.log(cfg.flatten_limit)
+        return np.exp(np.clip(k, -lim, lim)).astype(np.float32)
 
     def _light_gain(self, delit: np.ndarray, w: np.ndarray, clipped: np.ndarray) -> np.ndarray:
         """(3,) float32 per-channel scale of the input light's shading (``network_colour_trust``)."""

@@ -341,13 +341,15 @@ def test_light_refit_corrects_a_wrongly_directed_light():
     facing = -np.einsum("vd,vd->v", n, v / np.linalg.norm(v, axis=1, keepdims=True)) > 0.7
     got = {}
     for on in (False, True):
-        pa = PhotoAlbedo(v, f, n, wrong, net, photo, cov, PhotoAlbedoConfig(light_refit=on))
+        # the refit alone: the flattening (default on) evens a uniform sphere out by itself
+        pa = PhotoAlbedo(v, f, n, wrong, net, photo, cov, PhotoAlbedoConfig(light_refit=on, flatten_edge=0.0))
         a = pa.vertex_albedo()[facing]
         got[on] = (float(np.median(a)), float(a.std() / np.median(a)))
         assert (pa.light_refit is not None) == on
     assert got[False][1] > 0.15 and got[True][1] < 0.02, got
     assert abs(got[True][0] / got[False][0] - 1.0) < 0.02, got
-    right = {on: PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(light_refit=on)).vertex_albedo()
+    right = {on: PhotoAlbedo(v, f, n, lambert(n), net, photo, cov,
+                             PhotoAlbedoConfig(light_refit=on, flatten_edge=0.0)).vertex_albedo()
              for on in (False, True)}
     assert np.abs(right[True][facing] - right[False][facing]).mean() < 0.005
 
@@ -361,3 +363,39 @@ def test_light_refit_needs_enough_seen_surface():
     assert pa.light_refit is None
     with pytest.raises(ConfigError):
         PhotoAlbedoConfig(light_refit_order=5)
+
+
+def test_flattening_removes_a_wrong_shading_and_keeps_the_albedo_edge():
+    """A sphere whose left half is 0.2 and right half 0.45, photographed under the test light,
+    de-lit with a shading lit from 50° away (no light refit: the flattening alone). Dividing by
+    the wrong shading leaves the light's direction in each half's albedo (relative spread 0.13
+    within a half, the halves' ratio 3.5 instead of 2.25); the Retinex flattening
+    (``flatten_edge``) evens each half out (measured 0.03) and keeps the edge between them (the
+    ratio 2.47, within 15 % of the truth)."""
+    left = lambda p: (p[:, 0] < CENTRE[0])  # noqa: E731
+    photo, cov = render_photo(lambda p: np.where(left(p)[:, None], 0.2, 0.45) * np.ones((1, 3)))
+    v, f, n = sphere(sub=5)
+    c, s_ = np.cos(np.radians(50)), np.sin(np.radians(50))
+    wrong_dir = np.array([[c, 0, s_], [0, 1, 0], [-s_, 0, c]]) @ LIGHT
+    wrong = np.repeat((0.35 + 0.9 * np.clip(n @ wrong_dir, 0.0, None))[:, None], 3, 1).astype(np.float32)
+    net = np.full((len(v), 3), 0.5, np.float32)
+    facing = -np.einsum("vd,vd->v", n, v / np.linalg.norm(v, axis=1, keepdims=True)) > 0.7
+    # away from the edge between the halves (the photo's pixels there mix both)
+    halves = [facing & left(v) & (np.abs(v[:, 0] - CENTRE[0]) > 0.05), facing & ~left(v) & (np.abs(v[:, 0] - CENTRE[0]) > 0.05)]
+    got = {}
+    for edge in (0.0, 0.1):
+        pa = PhotoAlbedo(v, f, n, wrong, net, photo, cov, PhotoAlbedoConfig(light_refit=False, flatten_edge=edge))
+        a = pa.vertex_albedo()[:, 0]
+        med = [float(np.median(a[h])) for h in halves]
+        spread = max(float(a[h].std() / np.median(a[h])) for h in halves)
+        got[edge] = (med, spread)
+        assert (pa.flatten is not None) == (edge > 0)
+    assert got[0.0][1] > 0.1, got
+    assert got[0.1][1] < 0.3 * got[0.0][1], got
+    ratio = got[0.1][0][1] / got[0.1][0][0]
+    assert abs(ratio / (0.45 / 0.2) - 1.0) < 0.15, got
+    assert got[0.0][0][1] / got[0.0][0][0] > 0.45 / 0.2 * 1.4, got  # what it corrects
+    with pytest.raises(ConfigError):
+        PhotoAlbedoConfig(flatten_limit=0.5)
+    with pytest.raises(ConfigError):
+        PhotoAlbedoConfig(flatten_outside=0.0)
