@@ -13,12 +13,12 @@ at a previous version, measured in one run; prints Markdown tables (see README).
    version and mode, then run 2, ...); median wall, user and system seconds (from ``wait4``),
    minor page faults, and each cell's min - max wall.
 3. One in-process run per version with ``--texture`` whose stages (detect, fit, encode, octree,
-   colour, previews, photo albedo, light fit, avatar rig, bake, the rest = loading and writing)
+   floaters, colour, previews, photo albedo, light fit, avatar rig, bake, the rest = loading and writing)
    are timed with
-   (``floaters``: the connected components of the mesh, and the first ``import trimesh`` of the
-   run, ~0.6 s, which a later stage would pay otherwise; it used to count as octree time)
    ``getrusage`` (all threads): wall, user, system. The octree row also gives the SDF queries
-   and their throughput in GFLOP/s of f's MLP, beside the matmul peak of step 1.
+   and their throughput in GFLOP/s of f's MLP, beside the matmul peak of step 1. ``floaters``
+   (the mesh's connected components) holds the run's first ``import trimesh``, ~0.6 s, which a
+   later stage would pay otherwise; it used to count as octree time.
 
 Timings on a loaded machine mean little; the query counts, the system-time share and the
 ratios against the peak and the baseline of the same run are what to compare then.

@@ -53,6 +53,8 @@ log = logging.getLogger(__name__)
 
 ALBEDO_SOURCES = ("photo", "network")
 """Values of ``--albedo``: the de-lit photo on the seen side (default) or the network's field alone."""
+LUMA = np.array([0.2126, 0.7152, 0.0722], np.float32)
+"""Rec. 709 luminance weights of a linear RGB colour."""
 PHOTO_FILE = "photo.png"
 """The photo in the crop's frame at its own resolution, written into every result folder."""
 MATTE_FILE = "photo_matte.png"
@@ -142,7 +144,7 @@ class PhotoAlbedoConfig:
     flatten_reach: float = 0.001
     """Weight of the pull of the correction toward 1 (per vertex, against 1 per edge): sets how
     far it reaches into the unseen side (~1 / sqrt of it, in edges) and each region's level
-    (0.01 / 0.001 / 0.0001: 17.44 / 17.46 / 17.45 dB at edge 0.1)."""
+    (0.01 / 0.001 / 0.0001: 17.44 / 17.46 / 17.45 dB at edge 0.1, ``flatten_outside`` 1)."""
 
     flatten_outside: float = 0.01
     """Weight of the mesh edges off the confidently seen surface (against 1 on it), which only
@@ -375,8 +377,7 @@ class PhotoAlbedo:
         self._colour = np.zeros((N, 3), np.float32)  # the photo's colour (for the light refit)
         self._colour[idx] = col
         self._ratio = np.zeros(N, np.float32)  # luminance of I / s before the clamp (for the ceiling)
-        lum = np.array([0.2126, 0.7152, 0.0722], np.float32)
-        self._ratio[idx] = (col @ lum) / np.maximum(s @ lum, cfg.shading_floor)
+        self._ratio[idx] = (col @ LUMA) / np.maximum(s @ LUMA, cfg.shading_floor)
         return delit, w, clipped
 
     def _light_refit(self, w: np.ndarray, clipped: np.ndarray) -> np.ndarray | None:
@@ -443,8 +444,7 @@ class PhotoAlbedo:
         conf = (w >= cfg.match_min_weight) & ~clipped
         if conf.sum() < cfg.light_refit_min_vertices:
             return None
-        lum = np.array([0.2126, 0.7152, 0.0722], np.float32)
-        L = np.log(np.maximum(delit @ lum, 1e-3)).astype(np.float64)
+        L = np.log(np.maximum(delit @ LUMA, 1e-3)).astype(np.float64)
         f = self.faces
         e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1)
         key = np.unique(e[:, 0] * V + e[:, 1])  # one key per edge: 10x faster than unique(axis=0)
