@@ -34,8 +34,21 @@ def main() -> None:
     ap.add_argument("--stride", type=int, default=1)
     ap.add_argument("--json", type=Path, default=None, help="also write per-example rows and the summary")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--no-timing", action="store_true", help="accuracy table only")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a FitConfig field for both tables (e.g. landmark_flip=true)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    import dataclasses
+
+    from phorhum_cli.body.fit import FitConfig
+
+    over = {}
+    for kv in args.set:
+        k, v = kv.split("=", 1)
+        kind = type(getattr(FitConfig, k))
+        over[k] = (v.lower() in ("1", "true", "yes")) if kind is bool else kind(v)
+    cfg = dataclasses.replace(FitConfig(), **over)
 
     from phorhum_cli.body.evaluate import evaluate_dataset, summarise
     from phorhum_cli.body.model import get_body
@@ -47,9 +60,9 @@ def main() -> None:
     print(f"Anny load: {time.perf_counter() - t0:.2f} s\n")
     print("| photo | detect s | landmarks s | fit s | total s | facing | keypoint residual px |")
     print("|---|---|---|---|---|---|---|")
-    for p in PHOTOS:
+    for p in [] if args.no_timing else PHOTOS:
         img = load_image(ROOT / p)
-        runs = [fit_photo(img, p) for _ in range(3)]
+        runs = [fit_photo(img, p, cfg=cfg) for _ in range(3)]
         med = {k: statistics.median(r.seconds[k] for r in runs) for k in runs[0].seconds}
         f = runs[-1].fit
         print(f"| {Path(p).name} | {med['detect']:.2f} | {med['landmarks']:.2f} | {med['fit']:.2f} | "
@@ -57,7 +70,7 @@ def main() -> None:
     if not args.data.is_dir():
         print(f"\n(no accuracy table: {args.data} missing; see the docstring for the synth command)")
         return
-    rows = evaluate_dataset(body, args.data, stride=args.stride)
+    rows = evaluate_dataset(body, args.data, stride=args.stride, cfg=cfg)
     summ = summarise(rows)
     print("\n| view | n | MPJPE mm | PA-MPJPE mm | IoU | IoU depth-aligned | IoU Procrustes | 2D px | depth err m | facing right |")
     print("|---|---|---|---|---|---|---|---|---|---|")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import logging
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -226,6 +227,36 @@ def render_previews(rec: Reconstruction, size: int = 512) -> dict[str, np.ndarra
     return out
 
 
+_PREFETCHED: set[str] = set()
+
+
+def prefetch_body_setup(device) -> threading.Thread | None:
+    """Start building, in a worker thread, what the body-prior path needs after detection: the
+    Anny body, the body field's kernel (``body.field.prepare``) and trimesh's import (mesh
+    clean-up and writing; ~0.6 s). Most of it is native (Warp's start-up, file reads) and
+    overlaps with MediaPipe's detection and the model's set-up on the other core; the main
+    thread's ``get_body`` waits on the same lock instead of building twice. Not a daemon, so a
+    run that fails early still lets it finish before the interpreter shuts down. Once per
+    device and process; returns the thread (None when already started)."""
+    key = str(device)
+    if key in _PREFETCHED:
+        return None
+    _PREFETCHED.add(key)
+
+    def work() -> None:
+        try:
+            from .body.field import prepare
+
+            prepare(device)
+            import trimesh  # noqa: F401
+        except Exception:  # the main thread redoes what failed, and reports it there
+            log.debug("prefetch of the body set-up failed", exc_info=True)
+
+    thread = threading.Thread(target=work, name="phorhum-prefetch")
+    thread.start()
+    return thread
+
+
 def find_person_crop(image: np.ndarray, name: str, matte: bool = False):
     """Detection seam: the person's square crop, framed like the training renders, with the
     background whitened by the detector's segmentation when ``matte`` (the model's
@@ -280,6 +311,8 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     dev = resolve_device(device)
     if model is None:
         model = load_model(checkpoint, dev)
+    if model.cfg.prior == "body":
+        prefetch_body_setup(dev)
     crop_info = None
     if detect:
         crop, crop_info = find_person_crop(image, name=str(image_path), matte=model.cfg.input_matte)

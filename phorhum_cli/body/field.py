@@ -44,11 +44,9 @@ def _kernel():
     if not _K:
         import warp as wp
 
-        wp.config.quiet = True
-        from ..io.native import quiet_native_stderr
+        from .model import init_warp
 
-        with quiet_native_stderr():
-            wp.init()
+        init_warp()
 
         @wp.kernel
         def closest(mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), max_dist: float,
@@ -185,6 +183,18 @@ def body_sdf(body, params, depth_normalise: bool = True) -> BodySDF:
         if z > 0.5:
             v = v * (camera.SUBJECT_DISTANCE / z)
     return BodySDF(v, body.faces, canonical_coordinates(body))
+
+
+def prepare(device: str | torch.device = "cpu") -> None:
+    """Set up once per process what every body-prior reconstruction needs, ahead of time: the
+    Anny body (Warp's start-up and Anny's cached model, ~1 s), its canonical coordinates and
+    the closest-point kernel's module (Warp loads it at the first launch). Idempotent and safe
+    from a worker thread (``pipeline.reconstruct`` runs it beside detection)."""
+    from .model import get_body
+
+    body = get_body(device)
+    can = canonical_coordinates(body)
+    BodySDF(can, body.faces, can).closest(np.zeros((1, 3), np.float32))
 
 
 def canonical_coordinates(body) -> np.ndarray:

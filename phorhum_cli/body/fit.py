@@ -114,6 +114,10 @@ class FitConfig:
     fit; 0 fits them as detected. Applied where MediaPipe runs (``photo.fit_crop``). On the 60
     generated fit-set people: 2D keypoint error 11.4 -> 11.1 px (closer in 39 of 60), PA-MPJPE
     52.2 -> 52.4 mm and Procrustes IoU 0.575 -> 0.574 (3D unchanged within noise)."""
+    landmark_flip: bool = False
+    """Also run MediaPipe on the mirrored crop and combine the two landmark sets
+    (``landmarks.detect_landmarks(flip=True)``): test-time augmentation against MediaPipe's
+    per-photo noise, at twice the landmark time."""
     prior_pose: tuple[tuple[str, tuple[float, float, float]], ...] = (
         ("upperarm01.L", (0.0, 0.3, 0.0)), ("upperarm01.R", (0.0, -0.3, 0.0)),
         ("lowerarm01.L", (-0.25, 0.0, 0.0)), ("lowerarm01.R", (-0.25, 0.0, 0.0)))

@@ -88,10 +88,47 @@ def _swap_name(k: str) -> str:
     return k.replace("left", "@").replace("right", "left").replace("@", "right")
 
 
-def detect_landmarks(crop_rgb: np.ndarray, name: str = "image") -> Landmarks:
+_BLAZE_MIRROR = np.array([0, 4, 5, 6, 1, 2, 3, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17, 20, 19, 22, 21,
+                          24, 23, 26, 25, 28, 27, 30, 29, 32, 31])
+"""BlazePose's 33 landmarks with left and right exchanged (for a mirrored image)."""
+
+FLIP_AGREE = 0.06
+"""With ``flip``: the two estimates of a landmark (crop and mirrored crop, NDC) are averaged when
+they lie within this of each other (~15 px of a 512 crop); farther apart they are two different
+guesses, and the more visible one is kept instead of a point between them."""
+
+
+def _pose_arrays(res) -> tuple[np.ndarray, np.ndarray] | None:
+    """(33, 3) [x, y, visibility] in [0, 1] crop coordinates and (33, 3) world landmarks."""
+    if res.pose_landmarks is None:
+        return None
+    lm = np.array([[p.x, p.y, p.visibility] for p in res.pose_landmarks.landmark], np.float64)
+    wl = (np.array([[p.x, p.y, p.z] for p in res.pose_world_landmarks.landmark], np.float64)
+          if res.pose_world_landmarks is not None else np.zeros((33, 3)))
+    return lm, wl
+
+
+def _merge_mirrored(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Combine the landmarks of the crop (``a``) and of the mirrored crop (``b``, still in the
+    mirrored frame): each landmark the mean of the two where they agree (FLIP_AGREE), else the
+    more visible one."""
+    lm_b, wl_b = b[0][_BLAZE_MIRROR].copy(), b[1][_BLAZE_MIRROR].copy()
+    lm_b[:, 0] = 1.0 - lm_b[:, 0]
+    wl_b[:, 0] = -wl_b[:, 0]
+    lm_a, wl_a = a
+    agree = np.linalg.norm(2.0 * (lm_a[:, :2] - lm_b[:, :2]), axis=1) <= FLIP_AGREE  # NDC distance
+    pick_a = lm_a[:, 2] >= lm_b[:, 2]
+    lm = np.where(agree[:, None], 0.5 * (lm_a + lm_b), np.where(pick_a[:, None], lm_a, lm_b))
+    wl = np.where(agree[:, None], 0.5 * (wl_a + wl_b), np.where(pick_a[:, None], wl_a, wl_b))
+    return lm, wl
+
+
+def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = False) -> Landmarks:
     """Run MediaPipe Pose (full model, static image) on a square crop (S, S, 3) uint8.
 
-    Raises NoPersonError when Pose finds nobody or too few keypoints to fit a body.
+    ``flip``: also run it on the mirrored crop and combine the two (test-time augmentation,
+    :func:`_merge_mirrored`; twice the landmark time). Raises NoPersonError when Pose finds
+    nobody or too few keypoints to fit a body.
     """
     from ..detect.people import _mp
     from ..io.native import quiet_native_stderr
@@ -102,12 +139,12 @@ def detect_landmarks(crop_rgb: np.ndarray, name: str = "image") -> Landmarks:
             static_image_mode=True, enable_segmentation=True, model_complexity=1,
             min_detection_confidence=0.5) as pose:
         res = pose.process(np.ascontiguousarray(crop_rgb))
-    if res.pose_landmarks is None:
+        mirrored = _pose_arrays(pose.process(np.ascontiguousarray(crop_rgb[:, ::-1]))) if flip else None
+    found = _pose_arrays(res)
+    if found is None:
         raise NoPersonError(f"{name}: MediaPipe Pose found no body landmarks; pass a photo with one clearly "
                             "visible, mostly upright person")
-    lm = np.array([[p.x, p.y, p.visibility] for p in res.pose_landmarks.landmark], np.float64)  # (33, 3)
-    wl = (np.array([[p.x, p.y, p.z] for p in res.pose_world_landmarks.landmark], np.float64)
-          if res.pose_world_landmarks is not None else np.zeros((33, 3)))
+    lm, wl = found if mirrored is None else _merge_mirrored(found, mirrored)  # (33, 3) each
     have = BLAZE_OF_KEYPOINT >= 0
     idx = np.where(have, BLAZE_OF_KEYPOINT, 0)
     ndc = np.where(have[:, None], lm[idx, :2] * 2.0 - 1.0, 0.0)

@@ -64,26 +64,14 @@ class AnnyBody:
 
     def __init__(self, device: str | torch.device = "cpu") -> None:
         os.environ.setdefault("ANNY_CACHE_DIR", os.path.expanduser("~/.cache/anny"))
-        import contextlib
-        import io
-
-        import warp
-
-        warp.config.quiet = True
         from phorhum_cli.body.deps import import_anny
 
+        init_warp()
         anny = import_anny()
         from anny.keypoints import KeypointsRegressor
 
         self.device = torch.device(device)
-        # Anny calls wp.init() when it builds its skinning, which prints Warp's banner (and a
-        # "no CUDA driver" note) whatever warp.config.quiet says: keep it out of our output.
-        chatter = io.StringIO()
-        from ..io.native import quiet_native_stderr
-
-        with quiet_native_stderr(), contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
-            self.model = anny.Anny().to(dtype=torch.float32, device=self.device)
-        log.debug("anny: %s", chatter.getvalue().strip())
+        self.model = anny.Anny().to(dtype=torch.float32, device=self.device)
         self.bone_labels: list[str] = list(self.model.bone_labels)
         self.bone_index = {n: i for i, n in enumerate(self.bone_labels)}
         self.faces = self.model.faces.cpu().numpy().astype(np.int64)
@@ -242,6 +230,26 @@ class AnnyBody:
     def keypoints(self, params) -> np.ndarray:
         """Camera-frame keypoints (K, 3) float64 of a BodyParams, in the order of KEYPOINTS."""
         return self.posed(params).keypoints[0].double().cpu().numpy()
+
+
+def init_warp() -> None:
+    """Initialise Warp (Anny's skinning, the body field's closest points) once, quietly.
+
+    Warp prints its banner through Python unless its log level is above INFO
+    (``warp.config.quiet`` no longer does it in Warp 1.20) and a "no CUDA driver" note from C
+    straight to fd 2. Redirecting ``sys.stdout`` instead would be process-wide and swallow the
+    main thread's output when the body is built in the reconstruction's prefetch thread; fd 2
+    is silenced only for the native call (``quiet_native_stderr`` nests across threads).
+    """
+    import warp as wp
+
+    wp.config.quiet = True
+    if wp.config.log_level < wp.LOG_WARNING:
+        wp.config.log_level = wp.LOG_WARNING
+    from ..io.native import quiet_native_stderr
+
+    with quiet_native_stderr():
+        wp.init()
 
 
 def get_body(device: str | torch.device = "cpu") -> AnnyBody:

@@ -4,25 +4,43 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+
+_lock = threading.Lock()
+_state = {"depth": 0, "fd": -1, "saved": -1}
+"""Nesting across threads: the first block in redirects fd 2, the last one out restores it.
+(Each block saving and restoring fd 2 on its own would, when two threads overlap, let the later
+one restore the /dev/null the earlier one installed: stderr would stay silenced for good.)"""
 
 
 @contextmanager
 def quiet_native_stderr() -> Iterator[None]:
-    """Send fd 2 to /dev/null while the block runs; Python exceptions still propagate."""
+    """Send fd 2 to /dev/null while the block runs; Python exceptions still propagate.
+
+    Safe to nest and to use from several threads at once (the reconstruction's prefetch thread
+    initialises Warp while the main thread runs MediaPipe)."""
     try:
         fd = sys.stderr.fileno()
     except (AttributeError, OSError, ValueError):  # captured stderr (pytest, CliRunner)
         yield
         return
-    sys.stderr.flush()
-    saved = os.dup(fd)
-    devnull = os.open(os.devnull, os.O_WRONLY)
+    with _lock:
+        if _state["depth"] == 0:
+            sys.stderr.flush()
+            saved = os.dup(fd)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, fd)
+            os.close(devnull)
+            _state.update(fd=fd, saved=saved)
+        _state["depth"] += 1
     try:
-        os.dup2(devnull, fd)
         yield
     finally:
-        os.dup2(saved, fd)
-        os.close(saved)
-        os.close(devnull)
+        with _lock:
+            _state["depth"] -= 1
+            if _state["depth"] == 0:
+                os.dup2(_state["saved"], _state["fd"])
+                os.close(_state["saved"])
+                _state.update(fd=-1, saved=-1)

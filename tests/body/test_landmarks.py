@@ -98,3 +98,38 @@ def test_outside_photo():
     # a 400 x 300 photo scaled by 1 and shifted by (56, 56): it covers crop pixels 56..455 x 56..355
     out = outside_photo(lm, {"scale": 1.0, "offset": [56.0, 56.0], "size": 512}, (300, 400, 3))
     assert out[0] and not out[1:].any()
+
+
+def _mirror(lm33: np.ndarray, wl33: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What MediaPipe would report on the mirrored crop: x -> 1 - x, left and right exchanged."""
+    from phorhum_cli.body.landmarks import _BLAZE_MIRROR
+
+    m, w = lm33[_BLAZE_MIRROR].copy(), wl33[_BLAZE_MIRROR].copy()
+    m[:, 0] = 1.0 - m[:, 0]
+    w[:, 0] = -w[:, 0]
+    return m, w
+
+
+def test_mirrored_landmarks_merge_back_onto_the_crop():
+    from phorhum_cli.body.landmarks import _BLAZE_MIRROR, FLIP_AGREE, _merge_mirrored
+
+    assert sorted(_BLAZE_MIRROR) == list(range(33))
+    assert (_BLAZE_MIRROR[_BLAZE_MIRROR] == np.arange(33)).all()  # an involution
+    rng = np.random.default_rng(0)
+    lm = np.concatenate([rng.uniform(0.2, 0.8, (33, 2)), rng.uniform(0.5, 1.0, (33, 1))], 1)
+    wl = rng.normal(0, 0.3, (33, 3))
+    # the mirrored run agrees up to a small jitter: the merge is the mean of the two
+    mb, wb = _mirror(lm + [0.01, -0.01, 0.0], wl)
+    out, w = _merge_mirrored((lm, wl), (mb, wb))
+    np.testing.assert_allclose(out[:, :2], lm[:, :2] + [0.005, -0.005], atol=1e-12)
+    np.testing.assert_allclose(w, wl, atol=1e-12)
+    # the left wrist (15) 0.1 apart (0.2 NDC > FLIP_AGREE): the more visible estimate is kept
+    other = lm.copy()
+    other[15, :2] += [0.1, 0.0]
+    other[15, 2] = 0.99
+    lm[15, 2] = 0.6
+    mb, wb = _mirror(other, wl)
+    out, _ = _merge_mirrored((lm, wl), (mb, wb))
+    assert 2 * 0.1 > FLIP_AGREE
+    np.testing.assert_allclose(out[15], other[15], atol=1e-12)
+    np.testing.assert_allclose(out[16], lm[16], atol=1e-12)

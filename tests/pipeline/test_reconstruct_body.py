@@ -134,3 +134,40 @@ def test_the_surface_stays_inside_the_photos_matte(tmp_path):
     # of the vertices beyond 2 px; without it up to 7.7 px out, 4 % beyond 2 px
     assert outside[True][0] < outside[True][2] + 1.5 and outside[True][1] < 0.002, outside
     assert outside[False][0] > 5.0 and outside[False][1] > 0.01, outside
+
+
+def test_prefetch_builds_the_body_once_in_a_worker_thread(monkeypatch):
+    """reconstruct starts the body set-up beside detection; the main thread's get_body waits for
+    that build instead of making a second body."""
+    import threading
+
+    from phorhum_cli import pipeline
+    from phorhum_cli.body import model as body_model
+
+    built = []
+    real_init = body_model.AnnyBody.__init__
+
+    def init(self, *a, **k):
+        built.append(threading.current_thread().name)
+        real_init(self, *a, **k)
+
+    monkeypatch.setattr(body_model.AnnyBody, "__init__", init)
+    monkeypatch.setattr(body_model, "_cache", {})
+    monkeypatch.setattr(pipeline, "_PREFETCHED", set())
+    thread = pipeline.prefetch_body_setup("cpu")
+    assert thread is not None and thread.name == "phorhum-prefetch"
+    assert pipeline.prefetch_body_setup("cpu") is None  # once per device and process
+    thread.join(timeout=120)
+    assert not thread.is_alive() and built == ["phorhum-prefetch"]
+    body = body_model.get_body("cpu")
+    assert built == ["phorhum-prefetch"] and body.n_vertices > 10_000  # the main thread reuses it
+
+    # Asked for while the worker is still at it, the body is still built only once (by whichever
+    # thread takes the lock first; in reconstruct, detection runs in between).
+    monkeypatch.setattr(body_model, "_cache", {})
+    monkeypatch.setattr(pipeline, "_PREFETCHED", set())
+    built.clear()
+    thread = pipeline.prefetch_body_setup("cpu")
+    body = body_model.get_body("cpu")
+    thread.join(timeout=120)
+    assert len(built) == 1 and body_model.get_body("cpu") is body
