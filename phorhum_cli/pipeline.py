@@ -385,6 +385,22 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     if len(rec.faces) == 0:
         raise PhorhumError(f"{image_path}: the network found no surface in the volume; "
                            "check that the photo shows a person (or try without --no-detect)")
+    rig_job = None
+    if body_fit is not None and not texture:
+        # The avatar's geometry (pose refit, cut, weights) needs only the surface and the body:
+        # rig it on the other core while the photo albedo, the files and the previews are made
+        # (the textured path rigs the baked atlas mesh instead, after the bake).
+        from concurrent.futures import ThreadPoolExecutor
+
+        from .avatar.rig import rig_surface
+        from .body.photo import depth_scale
+        from .io.meshes import camera_to_upright as _upright
+
+        pool = ThreadPoolExecutor(1, thread_name_prefix="phorhum-rig")
+        rig_job = pool.submit(rig_surface, body_model, body_fit.fit.params,
+                              rec.vertices.astype(np.float64), rec.faces.astype(np.int64),
+                              depth_scale(body_fit.fit.params), _upright(rec.vertices)[1])
+        pool.shutdown(wait=False)  # the job still runs; its result (or error) is taken below
     from .texture.photo_albedo import attach_photo_albedo
 
     photo_parts = attach_photo_albedo(rec, image, None if crop_info is None else crop_info["transform"],
@@ -444,7 +460,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             from .avatar.animation import rig_result_dir
 
             t = time.perf_counter()
-            rig_result_dir(tmp, overwrite=True, body=body_model)
+            rig_result_dir(tmp, overwrite=True, body=body_model, rigged=None if rig_job is None else rig_job.result())
             record["files"]["avatar"] = "avatar.glb"
             record["timings"]["rig_s"] = time.perf_counter() - t
             (tmp / "result.json").write_text(json.dumps(record, indent=1))

@@ -113,15 +113,17 @@ def clip_frames(avatar: Avatar, body, target: dict, cfg: ClipConfig = ClipConfig
     return np.asarray(times), poses, placements, W, labels
 
 
-def rig_result_dir(result_dir: str | Path, overwrite: bool = False, body=None) -> tuple[Path, Avatar]:
-    """Write ``avatar.glb`` into a result folder (and name it in result.json): -> (path, avatar)."""
+def rig_result_dir(result_dir: str | Path, overwrite: bool = False, body=None,
+                   rigged: Avatar | None = None) -> tuple[Path, Avatar]:
+    """Write ``avatar.glb`` into a result folder (and name it in result.json): -> (path, avatar).
+    ``rigged``: the surface already rigged (``rig.rig_surface``), see ``rig.rig_result``."""
     from .export import write_avatar
 
     result_dir = Path(result_dir)
     target = result_dir / AVATAR_FILE
     if target.exists() and not overwrite:
         raise OutputError(f"{target} already exists; pass --overwrite to replace it")
-    av = rig_result(result_dir, body)
+    av = rig_result(result_dir, body, rigged=rigged)
     write_avatar(av, target)
     rj = result_dir / "result.json"
     rec = json.loads(rj.read_text())

@@ -198,12 +198,29 @@ def repose(avatar: Avatar, poses: list[dict], body, placements: list[np.ndarray]
     return out, list(placements), W
 
 
+def rig_surface(body, params, v_cam: np.ndarray, faces: np.ndarray, scale: float, offset: np.ndarray,
+                cfg: SkinConfig = SkinConfig(), refine: RefineConfig = RefineConfig(),
+                cut: CutConfig = CutConfig()) -> Avatar:
+    """The geometry part of rigging a result: the body's pose refitted to the camera-frame mesh
+    v_cam (V, 3) / faces (F, 3), then :func:`rig_mesh` on its upright copy. No colours or
+    texture yet (:func:`rig_result` adds them), so ``reconstruct`` can run it while the photo
+    albedo is still being made."""
+    params, refined = refine_pose(body, params, v_cam, faces, float(scale), refine)
+    av = rig_mesh(v_cam @ FLIP + offset, faces, body, params, float(scale), offset, cfg, cut)
+    av.stats.update(refined)
+    return av
+
+
 def rig_result(result_dir: str | Path, body=None, cfg: SkinConfig = SkinConfig(), textured: bool | None = None,
-               refine: RefineConfig = RefineConfig(), cut: CutConfig = CutConfig()) -> Avatar:
+               refine: RefineConfig = RefineConfig(), cut: CutConfig = CutConfig(),
+               rigged: Avatar | None = None) -> Avatar:
     """Rig a reconstruction folder: its textured atlas mesh (``--texture`` results; ``textured``
     None picks it when present) or its vertex-coloured surface, with the weights of its
     body.json, the body's pose first refitted to the surface (``refine``). MeshError if the
-    folder is not a result or has no body."""
+    folder is not a result or has no body.
+
+    ``rigged``: :func:`rig_surface` already run on this folder's untextured surface and body (by
+    ``reconstruct``, in a worker thread); only the colours are added. Ignored for the atlas mesh."""
     from ..body.model import get_body
     from ..body.params import read_body
     from ..texture.bake import read_result_dir
@@ -231,9 +248,12 @@ def rig_result(result_dir: str | Path, body=None, cfg: SkinConfig = SkinConfig()
     else:
         v_cam, faces, uv = surf["vertices"].astype(np.float64), surf["faces"].astype(np.int64), None
     body = get_body() if body is None else body
-    params, refined = refine_pose(body, params, v_cam, faces, float(scale), refine)
-    av = rig_mesh(v_cam @ FLIP + offset, faces, body, params, float(scale), offset, cfg, cut)
-    av.stats.update(refined)
+    if rigged is not None and not use_tex:
+        if len(rigged.source) == 0 or int(rigged.source.max()) >= len(v_cam):
+            raise MeshError(f"{result_dir}: the prepared rig does not belong to this surface")
+        av = rigged
+    else:
+        av = rig_surface(body, params, v_cam, faces, float(scale), offset, cfg, refine, cut)
     src = av.source
     if use_tex:
         uv = uv[src]

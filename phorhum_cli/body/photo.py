@@ -194,6 +194,15 @@ def overlay_image(body: AnnyBody, pf: PhotoFit) -> np.ndarray:
     return out
 
 
+def depth_scale(params) -> float:
+    """The scale about the camera centre that puts a fitted body at camera.SUBJECT_DISTANCE
+    (body.json's ``glb_depth_scale`` with ``depth_normalise``); 1 for a body nearer than 0.5 m."""
+    from .. import camera
+
+    z = float(np.asarray(params.translation)[2])
+    return camera.SUBJECT_DISTANCE / z if z > 0.5 else 1.0
+
+
 def write_body_files(folder: Path, body: AnnyBody, pf: PhotoFit, image: str, offset: np.ndarray | None,
                      depth_normalise: bool = False) -> None:
     """Write the three body files into ``folder`` (which exists).
@@ -207,8 +216,7 @@ def write_body_files(folder: Path, body: AnnyBody, pf: PhotoFit, image: str, off
     from ..io.meshes import camera_to_upright, write_mesh
 
     v = body.mesh(pf.fit.params)
-    z = float(np.asarray(pf.fit.params.translation)[2])
-    scale = camera.SUBJECT_DISTANCE / z if depth_normalise and z > 0.5 else 1.0
+    scale = depth_scale(pf.fit.params) if depth_normalise else 1.0
     v = v * scale
     if offset is None:
         up, offset = camera_to_upright(v)

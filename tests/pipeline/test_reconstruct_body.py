@@ -62,6 +62,28 @@ def test_residual_off_gives_the_body(body_ckpt, tmp_path, monkeypatch):
     assert float(np.median(dist)) < 0.01 and float(np.percentile(dist, 95)) < 0.03
     assert len(surf["vertices"]) == len(mesh.vertices)
 
+    # reconstruct rigs the surface in a worker thread beside the photo albedo: its avatar.glb
+    # holds the same geometry, skin and colours as rigging the finished folder afresh
+    import shutil
+
+    from phorhum_cli.avatar.animation import rig_result_dir
+
+    again = tmp_path / "again"
+    shutil.copytree(d, again)
+    rig_result_dir(again, overwrite=True)
+    assert _glb_binary(again / "avatar.glb") == _glb_binary(d / "avatar.glb")
+
+
+def _glb_binary(path: Path) -> bytes:
+    """The BIN chunk of a .glb (vertices, weights, colours; the JSON chunk also holds timings)."""
+    import struct
+
+    data = path.read_bytes()
+    (n_json,) = struct.unpack("<I", data[12:16])
+    (n_bin,) = struct.unpack("<I", data[20 + n_json:24 + n_json])
+    assert n_bin > 1000
+    return data[28 + n_json:28 + n_json + n_bin]
+
 
 def test_failed_fit_falls_back_to_body_free(body_ckpt, tmp_path, failing_fit, caplog):
     from phorhum_cli.io.checkpoints import BODY_FREE_WEIGHTS
