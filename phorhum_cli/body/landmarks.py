@@ -111,11 +111,26 @@ def _pose_arrays(res) -> tuple[np.ndarray, np.ndarray] | None:
 def _merge_mirrored(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Combine the landmarks of the crop (``a``) and of the mirrored crop (``b``, still in the
     mirrored frame): each landmark the mean of the two where they agree (FLIP_AGREE), else the
-    more visible one."""
-    lm_b, wl_b = b[0][_BLAZE_MIRROR].copy(), b[1][_BLAZE_MIRROR].copy()
-    lm_b[:, 0] = 1.0 - lm_b[:, 0]
-    wl_b[:, 0] = -wl_b[:, 0]
+    more visible one.
+
+    Mirrored back, ``b``'s left and right are exchanged — unless MediaPipe labelled the two
+    images by opposite conventions (a back view it took for a front view in one of them): then
+    its landmarks land on the other side's. Whichever of the two assignments puts ``b`` closer to
+    ``a`` is used, so one labelling holds for the whole skeleton (mixing the two gave a body
+    with a left shoulder and a right hip on the same side); which labelling is the person's true
+    left is the fitter's facing decision, as without the mirrored run."""
     lm_a, wl_a = a
+    best = None
+    for perm in (_BLAZE_MIRROR, np.arange(33)):
+        lm_b, wl_b = b[0][perm].copy(), b[1][perm].copy()
+        lm_b[:, 0] = 1.0 - lm_b[:, 0]
+        wl_b[:, 0] = -wl_b[:, 0]
+        seen = np.minimum(lm_a[11:, 2], lm_b[11:, 2]) > 0.5  # the body's landmarks (not the face)
+        w = seen if seen.any() else np.ones_like(seen)
+        cost = float((np.linalg.norm(lm_a[11:, :2] - lm_b[11:, :2], axis=1) * w).sum() / w.sum())
+        if best is None or cost < best[0] - 1e-9:
+            best = (cost, lm_b, wl_b)
+    _, lm_b, wl_b = best
     agree = np.linalg.norm(2.0 * (lm_a[:, :2] - lm_b[:, :2]), axis=1) <= FLIP_AGREE  # NDC distance
     pick_a = lm_a[:, 2] >= lm_b[:, 2]
     lm = np.where(agree[:, None], 0.5 * (lm_a + lm_b), np.where(pick_a[:, None], lm_a, lm_b))

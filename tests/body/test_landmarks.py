@@ -133,3 +133,21 @@ def test_mirrored_landmarks_merge_back_onto_the_crop():
     assert 2 * 0.1 > FLIP_AGREE
     np.testing.assert_allclose(out[15], other[15], atol=1e-12)
     np.testing.assert_allclose(out[16], lm[16], atol=1e-12)
+
+
+def test_a_mirrored_run_labelled_the_other_way_keeps_one_labelling():
+    """A back view MediaPipe takes for a front view in one of the two images: mirrored back, its
+    left landmarks lie on the crop's right ones. The merge must then match them by position, not
+    by label (mixing the labellings put a left shoulder and a right hip on the same side)."""
+    from phorhum_cli.body.landmarks import _merge_mirrored
+
+    rng = np.random.default_rng(1)
+    lm = np.concatenate([rng.uniform(0.2, 0.8, (33, 2)), rng.uniform(0.5, 1.0, (33, 1))], 1)
+    lm[11:, 0] = np.where(np.arange(11, 33) % 2 == 1, 0.35, 0.65)  # left side at x 0.35, right at 0.65
+    wl = rng.normal(0, 0.3, (33, 3))
+    m, w = lm.copy(), wl.copy()  # labelled by image side in the mirrored image: no exchange
+    m[:, 0] = 1.0 - m[:, 0]
+    w[:, 0] = -w[:, 0]
+    m[:, 2] = 1.0  # and more visible everywhere, so a label-wise merge would take its points
+    out, _ = _merge_mirrored((lm, wl), (m, w))
+    np.testing.assert_allclose(out[:, :2], lm[:, :2], atol=1e-12)
