@@ -117,12 +117,12 @@ class FitConfig:
     landmark_flip: bool = True
     """Also run MediaPipe on the mirrored crop and combine the two landmark sets
     (``landmarks.detect_landmarks(flip=True)``: the mean where the two agree within
-    ``FLIP_AGREE``, else the more visible one): test-time augmentation against MediaPipe's
-    per-photo noise, at twice the landmark time (~0.15 s). On the 60 generated fit-set people:
-    PA-MPJPE 47.4 -> 43.5 mm (front / side / back 34.4 / 56.6 / 47.8 -> 31.0 / 51.4 / 45.0),
-    Procrustes IoU 0.600 -> 0.611, 2D keypoint error 10.9 -> 8.4 px, facing right 58 -> 60 of 60.
-    Averaging every landmark instead (no agreement test): 51.7 mm / 0.591, worse than none;
-    FLIP_AGREE 0.12 instead of 0.06: 43.6 mm / 0.610."""
+    ``FLIP_AGREE``, else the more visible one, under one labelling): test-time augmentation
+    against MediaPipe's per-photo noise, at one more Pose inference (~0.05-0.15 s). On the 60
+    generated fit-set people: PA-MPJPE 47.4 -> 42.1 mm, Procrustes IoU 0.600 -> 0.612, 2D
+    keypoint error 10.9 -> 8.1 px, facing right 58 -> 60 of 60; on the 25 test-split examples
+    44.9 -> 48.8 mm and 0.591 -> 0.593 (two back views in long dresses fit worse); over all 85
+    46.7 -> 44.1 mm. README "Body fit" has the variants tried."""
     prior_pose: tuple[tuple[str, tuple[float, float, float]], ...] = (
         ("upperarm01.L", (0.0, 0.3, 0.0)), ("upperarm01.R", (0.0, -0.3, 0.0)),
         ("lowerarm01.L", (-0.25, 0.0, 0.0)), ("lowerarm01.R", (-0.25, 0.0, 0.0)))
