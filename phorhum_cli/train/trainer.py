@@ -119,8 +119,17 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
     if dist_info.main:
         check_run_folder(out, resume)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(
-            {"model": json.loads(model_cfg.to_json()), "train": json.loads(cfg.to_json())}, indent=2))
+        # atomically: with --resume the other ranks read this file while rank 0 rewrites it
+        # (a plain write_text let rank 1 read it empty: "config.json is corrupt")
+        import os
+
+        from ..io.atomic import mkstemp
+
+        fd, tmp = mkstemp(prefix=".config.", suffix=".json", dir=out)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(json.dumps({"model": json.loads(model_cfg.to_json()), "train": json.loads(cfg.to_json())},
+                                indent=2))
+        os.replace(tmp, out / "config.json")
 
     # Same seed on every rank: identical initial weights (DDP also broadcasts rank 0's).
     torch.manual_seed(cfg.seed)
