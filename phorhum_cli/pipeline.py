@@ -394,12 +394,11 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
 
         from .avatar.rig import rig_surface
         from .body.photo import depth_scale
-        from .io.meshes import camera_to_upright as _upright
 
         pool = ThreadPoolExecutor(1, thread_name_prefix="phorhum-rig")
         rig_job = pool.submit(rig_surface, body_model, body_fit.fit.params,
                               rec.vertices.astype(np.float64), rec.faces.astype(np.int64),
-                              depth_scale(body_fit.fit.params), _upright(rec.vertices)[1])
+                              depth_scale(body_fit.fit.params), camera_to_upright(rec.vertices)[1])
         pool.shutdown(wait=False)  # the job still runs; its result (or error) is taken below
     from .texture.photo_albedo import attach_photo_albedo
 
