@@ -425,7 +425,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                  albedo_network=photo_parts["albedo_network"], albedo_photo=photo_parts["albedo_photo"])
         files["surface"] = "surface.npz"
         from .light import save_fitted_light  # code + SH9 fit of s(n, l), Y-up like the meshes
-        save_fitted_light(tmp / "light.json", model, rec.code, dev, source=str(image_path),
+        save_fitted_light(tmp / "light.json", model, rec.code, dev, source=str(image_path), gain=1.0,
                           checkpoint=None if checkpoint is None else str(checkpoint))
         files["light"] = "light.json"
         if body_fit is not None:  # the body the network reconstructed around, overlaying the meshes

@@ -34,3 +34,24 @@ def progress_callback() -> Iterator[ProgressFn]:
     finally:
         if started[0]:
             progress.stop()
+
+
+EXPOSURE_HELP = ("Factor on the light's shading, or auto: a light brighter than any the network was trained "
+                 "on (a sunny scene photo) is scaled into the training exposure range, others are kept.")
+
+
+def parse_exposure(value: str) -> float | None:
+    """``--exposure``: None for ``auto``, else a positive finite number (ConfigError otherwise)."""
+    import math
+
+    from phorhum_cli.errors import ConfigError
+
+    if value.strip().lower() == "auto":
+        return None
+    try:
+        x = float(value)
+    except ValueError:
+        x = float("nan")
+    if not (math.isfinite(x) and x > 0.0):
+        raise ConfigError(f"--exposure {value!r}: give auto or a positive number (e.g. 0.5 to halve the light)")
+    return x

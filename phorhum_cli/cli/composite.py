@@ -6,6 +6,8 @@ from typing import List, Optional
 
 import typer
 
+from .common import EXPOSURE_HELP
+
 
 def composite(
     scene: Path = typer.Argument(..., help="Scene photo (JPEG/PNG) to composite into."),
@@ -18,16 +20,17 @@ def composite(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     albedo: Optional[str] = typer.Option(None, "--albedo", help="photo (de-lit photo on the seen side) or network (the albedo field alone); default: each result's own (photo for photos reconstructed here)."),
+    exposure: str = typer.Option("auto", "--exposure", help=EXPOSURE_HELP),
 ) -> None:
     """Re-shade each subject with the scene's light code, stand them on one ground plane and composite."""
     from phorhum_cli.composite import make_group_picture
 
-    from .common import console, progress_callback
+    from .common import console, parse_exposure, progress_callback
 
     with progress_callback() as cb:
         paths = make_group_picture(scene, subjects, out, layout=layout, checkpoint=checkpoint, light=light,
                                    device=device, resolution=resolution, overwrite=overwrite, progress=cb,
-                                   albedo=albedo)
+                                   albedo=albedo, exposure=parse_exposure(exposure))
     for k in ("image", "scene", "record"):
         console.print(f"{k}: {paths[k]}")
     console.print(f"layers: {', '.join(str(p.name) for k, p in paths.items() if k.startswith('layer'))}")

@@ -6,6 +6,8 @@ from typing import Optional
 
 import typer
 
+from .common import EXPOSURE_HELP
+
 
 def relight(
     result_dir: Path = typer.Argument(..., help="A result directory of `phorhum reconstruct`."),
@@ -17,6 +19,7 @@ def relight(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output directory."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     albedo: Optional[str] = typer.Option(None, "--albedo", help="photo (de-lit photo on the seen side) or network (the albedo field alone); default: what the reconstruction chose (result.json)."),
+    exposure: str = typer.Option("auto", "--exposure", help=EXPOSURE_HELP),
 ) -> None:
     """New shaded colours a * s(n, l_new): relit mesh, front/back renders, turntable strip."""
     from phorhum_cli.errors import ConfigError
@@ -25,7 +28,7 @@ def relight(
     from phorhum_cli.light import estimate_light, load_light, relight_result_dir
     from phorhum_cli.texture.bake import resolve_model, read_result_dir
 
-    from .common import console, progress_callback
+    from .common import console, parse_exposure, progress_callback
 
     if (from_image is None) == (light_file is None):
         raise ConfigError("pass exactly one of --from IMAGE or --light light.json")
@@ -33,6 +36,7 @@ def relight(
         from phorhum_cli.texture.photo_albedo import check_source
 
         check_source(albedo)
+    exp = parse_exposure(exposure)
     if not 1 <= frames <= 64:
         raise ConfigError(f"--frames {frames} must be between 1 and 64")
     record, _ = read_result_dir(result_dir)
@@ -46,7 +50,7 @@ def relight(
     with progress_callback() as cb:
         paths = relight_result_dir(result_dir, code, out or (result_dir / "relit"), model, dev,
                                    frames=frames, light_source=source, overwrite=overwrite, progress=cb,
-                                   albedo=albedo)
+                                   albedo=albedo, exposure=exp)
     for k in ("mesh_relit", "front", "back", "turntable", "textured_glb"):
         if k in paths:
             console.print(f"{k}: {paths[k]}")

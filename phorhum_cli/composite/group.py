@@ -228,8 +228,10 @@ class GroupPicture:
 
 
 def compose(scene_rgb: np.ndarray, subjects: list[Subject], model, code: np.ndarray,
-            layout: GroupLayout | None = None, device="cpu", backend: str = "auto") -> GroupPicture:
-    """Re-shade every subject with ``code``, place, render and alpha-over onto the scene."""
+            layout: GroupLayout | None = None, device="cpu", backend: str = "auto",
+            gain: float = 1.0) -> GroupPicture:
+    """Re-shade every subject with ``code`` (its shading times ``gain``, the light's exposure),
+    place, render and alpha-over onto the scene."""
     from ..light.relight import relight_colours
     from ..render.gl import Pinhole, render_layers
 
@@ -243,7 +245,7 @@ def compose(scene_rgb: np.ndarray, subjects: list[Subject], model, code: np.ndar
     meshes = []
     for s, p in zip(subjects, layout.placements):
         v, n = place(s, p, layout.ground)
-        _, shaded = relight_colours(model, s.albedo, n, code, device)
+        _, shaded = relight_colours(model, s.albedo, n, code, device, gain)
         meshes.append((v, s.faces, shaded))
     cam = Pinhole(W, H, layout.focal_ndc * H / 2.0)
     lay = render_layers(meshes, cam, backend=backend)

@@ -19,18 +19,22 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
                        layout: str | Path | None = None, checkpoint: str | Path | None = None,
                        light: str | Path | None = None, device: str = "auto", resolution: int = 256,
                        backend: str = "auto", overwrite: bool = False,
-                       progress: ProgressFn | None = None, albedo: str | None = None) -> dict[str, Path]:
+                       progress: ProgressFn | None = None, albedo: str | None = None,
+                       exposure: float | None = None) -> dict[str, Path]:
     """Compose ``subjects`` into ``scene`` and write ``out`` (.png) and its companions.
 
     ``albedo``: ``photo`` or ``network`` for every subject (None: each result's own choice;
     photos reconstructed on the fly use ``photo``).
 
     Photos among ``subjects`` are reconstructed on the fly (into a temporary folder). The light
-    is the scene's code unless ``light`` (a light file) is given. Returns name -> path.
+    is the scene's code unless ``light`` (a light file) is given; ``exposure`` the factor on its
+    shading (None: ``light.code.exposure_gain``, which brings a light brighter than any in the
+    training data into its range). Returns name -> path.
     """
     from ..io.checkpoints import load_model, resolve_device
     from ..io.images import check_writable_dir, load_image
     from ..light import estimate_light, load_light
+    from ..light.code import exposure_gain
     from ..texture.bake import resolve_model, read_result_dir
 
     out = Path(out)
@@ -39,6 +43,8 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
     check_writable_dir(out.parent if str(out.parent) else Path("."))
     if out.exists() and not overwrite:
         raise OutputError(f"{out} already exists; pass --overwrite or choose another -o")
+    if exposure is not None and not (exposure > 0.0 and exposure < float("inf")):
+        raise ConfigError(f"--exposure {exposure} must be a positive number (or auto)")
     scene_rgb = load_image(scene)
     dev = resolve_device(device)
     if not subjects:
@@ -71,6 +77,10 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
     model = resolve_model({"checkpoint": first_ck}, checkpoint, dev, None) or load_model(None, dev)
     code = (load_light(light, model.cfg.illum_dim) if light is not None
             else estimate_light(model, scene_rgb, dev))
+    gain = exposure_gain(model, code, dev) if exposure is None else float(exposure)
+    if exposure is None and gain < 1.0:
+        log.info("the scene's light is brighter than any the network was trained on; its shading is "
+                 "scaled by %.2f into the training exposure range (pass --exposure to choose)", gain)
     work = Path(tempfile.mkdtemp(prefix=".phorhum-subjects-")) if photos else None
     try:
         order = []
@@ -107,12 +117,13 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
             lay = auto_layout(subs, W, H)
         if layout is not None:
             lay = parse_layout(Path(layout), subs, lay)
-        pic = compose(scene_rgb, subs, model, code, lay, dev, backend=backend)
+        pic = compose(scene_rgb, subs, model, code, lay, dev, backend=backend, gain=gain)
         extra_group = {} if group is None else {"group": group.get("image"), "group_same_photo": same}
         return write_group(pic, out, names, extra={**extra_group, "scene": str(scene),
                                                    "light": str(light) if light else "from scene",
                                                    "albedo": [_albedo_of(d, albedo) for d in order],
-                                                   "code": [float(c) for c in code]})
+                                                   "code": [float(c) for c in code],
+                                                   "exposure": {"gain": gain, "mode": "auto" if exposure is None else "given"}})
     finally:
         if work is not None:
             shutil.rmtree(work, ignore_errors=True)

@@ -1,13 +1,14 @@
 """The illumination code l (paper §3.3, §4.2): estimate it from any photo, save and load it.
 
 Light files are JSON: ``{"format": "phorhum-light/1", "code": [L floats], "sh9": 9x3 | null,
-"sh9_rel_error": float | null, "sh9_convention": {...}, "source": ..., "checkpoint": ...,
-"note": ...}``. ``code`` is the network's own l, meaningful only to the shading network of
-the checkpoint that produced it. ``sh9`` is a least-squares fit of that network's shading
-s(n, l) by second-order spherical harmonics (:mod:`phorhum_cli.light.sh9`: real orthonormal
-SH, coefficients of the shading itself, Y-up frame of the exported meshes), for any renderer;
-``sh9_rel_error`` says how much of s it misses. ``sh9`` is null only when the writer had no
-network to fit (``save_light`` without ``sh9``).
+"sh9_rel_error": float | null, "sh9_convention": {...}, "exposure_gain": float | null,
+"source": ..., "checkpoint": ..., "note": ...}``. ``code`` is the network's own l, meaningful
+only to the shading network of the checkpoint that produced it. ``sh9`` is a least-squares fit
+of that network's shading s(n, l) times the light's exposure gain (``exposure_gain``: what
+relight and composite apply) by second-order spherical harmonics (:mod:`phorhum_cli.light.sh9`:
+real orthonormal SH, coefficients of the shading itself, Y-up frame of the exported meshes),
+for any renderer; ``sh9_rel_error`` says how much of s it misses. ``sh9`` is null only when the
+writer had no network to fit (``save_light`` without ``sh9``).
 """
 from __future__ import annotations
 
@@ -64,24 +65,48 @@ def estimate_light(model, image_rgb: np.ndarray, device="cpu", person: bool = Fa
     return code.float().cpu().numpy()
 
 
+def exposure_gain(model, code: np.ndarray, device="cpu", n_dirs: int = 2000) -> float:
+    """The factor (<= 1) that brings the shading s(n, code) of ``model`` into the exposure range of
+    its training data, applied wherever a light is put onto a subject (``relight``, ``composite``).
+
+    ``synth`` exposes every example so that its shading's luminance over all normals has its 75th
+    percentile in ``EXPOSURE_Q75_RANGE`` and its peak at most ``EXPOSURE_PEAK_MAX``; the network has
+    never seen a person lit more strongly. A scene photo without a person (a sunny sky, a lit
+    room) is outside what the encoder learnt, and its code can shade 3-4x brighter than any
+    training light (skimage_rocket: 75th percentile 3.8), which clips a light garment to white.
+    The gain is min(1, upper end / 75th percentile, peak bound / peak) over ``n_dirs`` normals
+    (a Fibonacci sphere); lights within the range, a dim one included, are left alone.
+    """
+    from ..render.sh import EXPOSURE_PEAK_MAX, EXPOSURE_Q75_RANGE, LUMA
+    from .relight import shade_normals
+    from .sh9 import fibonacci_sphere
+
+    lum = shade_normals(model, fibonacci_sphere(n_dirs).astype(np.float32), code, device) @ np.asarray(LUMA, np.float32)
+    q75, peak = float(np.percentile(lum, 75)), float(lum.max())
+    return float(min(1.0, EXPOSURE_Q75_RANGE[1] / max(q75, 1e-6), EXPOSURE_PEAK_MAX / max(peak, 1e-6)))
+
+
 def save_light(path: str | Path, code: np.ndarray, source: str | None = None,
                sh9: np.ndarray | None = None, checkpoint: str | None = None,
-               sh9_rel_error: float | None = None, sh9_dirs: int | None = None) -> Path:
+               sh9_rel_error: float | None = None, sh9_dirs: int | None = None,
+               gain: float | None = None) -> Path:
     """Write a light file atomically; return its path.
 
     code : (L,) the network's illumination code. sh9 : (9, 3) SH coefficients from
     :func:`phorhum_cli.light.sh9.fit_sh9` (Y-up, shading convention) or None;
-    ``sh9_rel_error`` and ``sh9_dirs`` (directions fitted over) come from the same fit.
+    ``sh9_rel_error`` and ``sh9_dirs`` (directions fitted over) come from the same fit;
+    ``gain``: the exposure factor already in ``sh9`` (``exposure_gain``), recorded as such.
     """
     path = Path(path)
     rec = {"format": LIGHT_FORMAT, "code": [float(v) for v in np.asarray(code).ravel()],
            "sh9": None if sh9 is None else np.asarray(sh9, float).reshape(9, 3).tolist(),
            "sh9_rel_error": None if sh9_rel_error is None else float(sh9_rel_error),
            "sh9_convention": None if sh9 is None else {**SH9_CONVENTION, "n_dirs": sh9_dirs},
+           "exposure_gain": None if gain is None else float(gain),
            "source": source, "checkpoint": checkpoint,
            "note": ("code is only meaningful to the shading network of the same checkpoint; sh9 is "
-                    "that network's shading s(n, code) fitted by 9 real SH per colour (see "
-                    "sh9_convention), usable by any renderer, to within sh9_rel_error"
+                    "that network's shading s(n, code) times exposure_gain fitted by 9 real SH per "
+                    "colour (see sh9_convention), usable by any renderer, to within sh9_rel_error"
                     if sh9 is not None else
                     "code is only meaningful to the shading network of the same checkpoint; sh9 is "
                     "null because no network was at hand to fit it (`phorhum light` fills it)")}
@@ -94,12 +119,19 @@ def save_light(path: str | Path, code: np.ndarray, source: str | None = None,
 
 
 def save_fitted_light(path: str | Path, model, code: np.ndarray, device="cpu", source: str | None = None,
-                      checkpoint: str | None = None, n_dirs: int = 10000) -> tuple[Path, float]:
-    """Fit SH9 to ``model``'s shading under code (L,) and write both; return (path, rel_error)."""
+                      checkpoint: str | None = None, n_dirs: int = 10000,
+                      gain: float | None = None) -> tuple[Path, float]:
+    """Fit SH9 to ``model``'s shading under code (L,) and write both; return (path, rel_error).
+
+    ``gain``: the exposure applied with this light (None: :func:`exposure_gain`); ``sh9`` is the
+    shading times it, as relight and composite apply it (the fit is linear, so its relative
+    error is the same)."""
     sh9, err = fit_sh9(model, code, n_dirs=n_dirs, device=device)
+    gain = exposure_gain(model, code, device) if gain is None else float(gain)
+    sh9 = sh9 * gain
     log.info("SH9 fit of the shading network: relative error %.4f over %d normals", err, n_dirs)
     return save_light(path, code, source=source, sh9=sh9, checkpoint=checkpoint,
-                      sh9_rel_error=err, sh9_dirs=n_dirs), err
+                      sh9_rel_error=err, sh9_dirs=n_dirs, gain=gain), err
 
 
 def load_light(path: str | Path, dim: int | None = None) -> np.ndarray:

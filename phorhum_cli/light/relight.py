@@ -38,14 +38,18 @@ def shade_normals(model, normals: np.ndarray, code: np.ndarray, device="cpu", ba
 
 
 def relight_colours(model, albedo: np.ndarray, normals: np.ndarray, code: np.ndarray,
-                    device="cpu") -> tuple[np.ndarray, np.ndarray]:
-    """Return (shading (N, 3), shaded = clip(albedo * shading) (N, 3)) under ``code``."""
+                    device="cpu", gain: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Return (shading (N, 3), shaded = clip(albedo * shading) (N, 3)) under ``code``, the
+    shading multiplied by ``gain`` (the light's exposure, :func:`~.code.exposure_gain`)."""
     s = shade_normals(model, normals, code, device)
+    if gain != 1.0:
+        s *= np.float32(gain)
     return s, np.clip(np.asarray(albedo, np.float32) * s, 0.0, 1.0)
 
 
 def turntable(model, vertices: np.ndarray, faces: np.ndarray, albedo: np.ndarray, normals: np.ndarray,
-              code: np.ndarray, frames: int = 8, size: int = 256, device="cpu") -> list[np.ndarray]:
+              code: np.ndarray, frames: int = 8, size: int = 256, device="cpu",
+              gain: float = 1.0) -> list[np.ndarray]:
     """Renders of the subject turning in place under a light fixed to the camera: frames x (S, S, 3)."""
     from ..render.mesh_render import render_mesh
     from .code import rotate_about_vertical
@@ -57,7 +61,7 @@ def turntable(model, vertices: np.ndarray, faces: np.ndarray, albedo: np.ndarray
         ang = 360.0 * k / frames
         rv = rotate_about_vertical(v, ang, c)
         rn = rotate_about_vertical(normals, ang, np.zeros(3))
-        _, col = relight_colours(model, albedo, rn, code, device)
+        _, col = relight_colours(model, albedo, rn, code, device, gain)
         img, mask = render_mesh(rv, faces, col, size, size)
         img[~mask] = 1.0
         out.append(img)
@@ -65,8 +69,8 @@ def turntable(model, vertices: np.ndarray, faces: np.ndarray, albedo: np.ndarray
 
 
 def relight_atlas(model, atlas_npz: Path, texture_png: Path, code: np.ndarray, device="cpu",
-                  query_size: int = 1024) -> np.ndarray:
-    """Per-texel relit atlas: albedo texel * s(n_texel, l) -> (S, S, 3) float32."""
+                  query_size: int = 1024, gain: float = 1.0) -> np.ndarray:
+    """Per-texel relit atlas: albedo texel * gain * s(n_texel, l) -> (S, S, 3) float32."""
     import cv2
 
     from ..io.images import load_image
@@ -83,7 +87,7 @@ def relight_atlas(model, atlas_npz: Path, texture_png: Path, code: np.ndarray, d
     cov = face_id >= 0
     n = (normals[faces[face_id[cov]]] * bary[cov][:, :, None]).sum(1)  # (K, 3)
     s = np.zeros((qs, qs, 3), np.float32)
-    s[cov] = shade_normals(model, n, code, device)
+    s[cov] = shade_normals(model, n, code, device) * np.float32(gain)
     s = dilate(s, cov, passes=max(8, 2 * qs // 256))
     if qs < S:
         s = cv2.resize(s, (S, S), interpolation=cv2.INTER_LINEAR)
@@ -93,8 +97,12 @@ def relight_atlas(model, atlas_npz: Path, texture_png: Path, code: np.ndarray, d
 def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | Path, model,
                        device="cpu", frames: int = 8, size: int = 384, light_source: str | None = None,
                        overwrite: bool = False, progress: ProgressFn | None = None,
-                       albedo: str | None = None) -> dict[str, Path]:
+                       albedo: str | None = None, exposure: float | None = None) -> dict[str, Path]:
     """Relight a reconstruction folder under ``code``; write into ``out_dir``; return name -> path.
+
+    ``exposure``: the factor on the light's shading; None: :func:`~.code.exposure_gain` (1 for
+    a light within the training data's exposure range, less for a brighter one). relight.json
+    records it.
 
     ``albedo``: the per-vertex source relit, ``photo`` or ``network`` (None: result.json's
     ``albedo``, ``network`` for older results); a baked atlas is relit as it was baked.
@@ -107,7 +115,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     from ..io.meshes import write_mesh
     from ..render.mesh_render import render_mesh, turn_around
     from ..texture.bake import upright_transform, read_result_dir
-    from .code import save_fitted_light
+    from .code import exposure_gain, save_fitted_light
 
     cb = progress or (lambda *a: None)
     result_dir, out_dir = Path(result_dir), Path(out_dir)
@@ -121,8 +129,14 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     if out_dir.exists() and not overwrite:
         raise OutputError(f"{out_dir} already exists; pass --overwrite or choose another -o")
     out_dir.parent.mkdir(parents=True, exist_ok=True)
+    if exposure is not None and not (np.isfinite(exposure) and exposure > 0.0):
+        raise LightError(f"exposure {exposure} must be a positive number (or auto)")
+    gain = exposure_gain(model, code, device) if exposure is None else float(exposure)
+    if exposure is None and gain < 1.0:
+        log.info("the light is brighter than any the network was trained on; its shading is scaled "
+                 "by %.2f into the training exposure range (pass --exposure to choose)", gain)
     v, f = surf["vertices"], surf["faces"].astype(np.int64)
-    shading, shaded = relight_colours(model, surf["albedo"], surf["normals"], code, device)
+    shading, shaded = relight_colours(model, surf["albedo"], surf["normals"], code, device, gain)
     with staged_dir(out_dir) as tmp:
         names = {}
         off = record.get("upright_offset")
@@ -136,24 +150,24 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
         img[~mask] = 1.0
         save_png(tmp / "relit_front.png", img)
         back_n = surf["normals"] * np.array([-1.0, 1.0, -1.0], np.float32)
-        _, back_col = relight_colours(model, surf["albedo"], back_n, code, device)
+        _, back_col = relight_colours(model, surf["albedo"], back_n, code, device, gain)
         img, mask = render_mesh(turn_around(v), f, back_col, size, size)
         img[~mask] = 1.0
         save_png(tmp / "relit_back.png", img)
         names.update(front="relit_front.png", back="relit_back.png")
         cb("render", 2, frames + 2)
-        views = turntable(model, v, f, surf["albedo"], surf["normals"], code, frames, size // 2, device)
+        views = turntable(model, v, f, surf["albedo"], surf["normals"], code, frames, size // 2, device, gain)
         save_png(tmp / "relit_turntable.png", np.concatenate(views, axis=1))
         names["turntable"] = "relit_turntable.png"
         cb("render", frames + 2, frames + 2)
         save_fitted_light(tmp / "light.json", model, code, device, source=light_source,
-                          checkpoint=record.get("checkpoint"))
+                          checkpoint=record.get("checkpoint"), gain=gain)
         names["light"] = "light.json"
         atlas, tex = result_dir / "mesh_textured_atlas.npz", result_dir / "mesh_textured.png"
         if atlas.exists() and tex.exists():
             from ..texture.bake import BakedMesh, write_textured
 
-            relit_tex = relight_atlas(model, atlas, tex, code, device)
+            relit_tex = relight_atlas(model, atlas, tex, code, device, gain=gain)
             with np.load(atlas) as z:
                 baked = BakedMesh(vertices=z["vertices"].astype(np.float64), faces=z["faces"].astype(np.int64),
                                   uv=z["uv"].astype(np.float64), texture=relit_tex)
@@ -164,6 +178,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
                     p.unlink()
         (tmp / "relight.json").write_text(json.dumps({"format": "phorhum-relight/1", "result": str(result_dir),
                                                       "light_source": light_source, "albedo": albedo,
+                                                      "exposure": {"gain": gain, "mode": "auto" if exposure is None else "given"},
                                                       "atlas_albedo": record.get("atlas_albedo", "network") if "textured_glb" in names else None,
                                                       "files": names}, indent=1))
         names["record"] = "relight.json"

@@ -36,6 +36,15 @@ SH_AL = np.array([math.pi, 2.0 * math.pi / 3.0, 2.0 * math.pi / 3.0, 2.0 * math.
 HDRI_SUFFIXES = (".exr", ".hdr", ".png", ".jpg")
 
 
+EXPOSURE_Q75_RANGE = (0.75, 1.2)
+"""``synth`` exposes every example so that the 75th percentile of its shading's luminance over all
+normals lands in this range (drawn uniformly) ..."""
+EXPOSURE_PEAK_MAX = 1.7
+"""... unless that would put the brightest normal's shading luminance above this (sunny maps)."""
+LUMA = (0.2126, 0.7152, 0.0722)
+"""Rec. 709 luminance weights."""
+
+
 def sh_basis(dirs: np.ndarray) -> np.ndarray:
     """Return the 9 real SH basis values of unit directions: (..., 3) -> (..., 9)."""
     x, y, z = dirs[..., 0], dirs[..., 1], dirs[..., 2]

@@ -84,13 +84,13 @@ def _light(cfg: SynthConfig, lights: Lights, rng: np.random.Generator):
     yaw, pitch, roll = float(rng.uniform(0, 2 * math.pi)), float(rng.uniform(-0.15, 0.15)), float(rng.uniform(-0.1, 0.1))
     rot = SH.env_to_camera(yaw, pitch, roll)
     sh9 = SH.project_envmap(env, rot)
-    # exposure: the 75th percentile of the shading over all normals lands in [0.75, 1.2]
+    # exposure: the 75th percentile of the shading over all normals lands in EXPOSURE_Q75_RANGE
     # (sunny maps then clip a little on the lit side, as photos do)
     d = np.random.default_rng(0).normal(size=(512, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    lum = SH.shading(d, sh9) @ np.array([0.2126, 0.7152, 0.0722])
+    lum = SH.shading(d, sh9) @ np.array(SH.LUMA)
     q75, peak = float(np.percentile(lum, 75)), float(lum.max())
-    exposure = min(float(rng.uniform(0.75, 1.2)) / max(q75, 1e-6), 1.7 / max(peak, 1e-6))
+    exposure = min(float(rng.uniform(*SH.EXPOSURE_Q75_RANGE)) / max(q75, 1e-6), SH.EXPOSURE_PEAK_MAX / max(peak, 1e-6))
     return path, env, rot, sh9 * exposure, exposure, {"yaw": yaw, "pitch": pitch, "roll": roll}
 
 

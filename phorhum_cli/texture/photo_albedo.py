@@ -48,12 +48,13 @@ import numpy as np
 
 from .. import camera
 from ..errors import ConfigError, MeshError
+from ..render.sh import LUMA as REC709_LUMA
 
 log = logging.getLogger(__name__)
 
 ALBEDO_SOURCES = ("photo", "network")
 """Values of ``--albedo``: the de-lit photo on the seen side (default) or the network's field alone."""
-LUMA = np.array([0.2126, 0.7152, 0.0722], np.float32)
+LUMA = np.array(REC709_LUMA, np.float32)
 """Rec. 709 luminance weights of a linear RGB colour."""
 PHOTO_FILE = "photo.png"
 """The photo in the crop's frame at its own resolution, written into every result folder."""

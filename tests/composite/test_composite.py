@@ -59,6 +59,13 @@ def test_subject_pixels_where_alpha_scene_elsewhere(two, tmp_path, backend):
     assert shade.any() and (img[shade].sum(1) <= sc[shade].sum(1) + 3).all()
     for k in ("scene", "record"):
         assert paths[k].exists()
+    from phorhum_cli.io.checkpoints import load_model
+    from phorhum_cli.light.code import exposure_gain
+
+    rec = json.loads(paths["record"].read_text())  # the subjects' own network, the scene's code
+    model = load_model(json.loads((a / "result.json").read_text())["checkpoint"])
+    gain = exposure_gain(model, np.asarray(rec["code"], np.float32))
+    assert rec["exposure"]["mode"] == "auto" and abs(rec["exposure"]["gain"] - gain) < 1e-6
     import trimesh
     glb = trimesh.load(paths["scene"])
     assert len(glb.geometry) == 3  # two subjects and the ground
@@ -105,6 +112,8 @@ def test_bad_inputs_raise_typed_errors_and_write_nothing(two, tmp_path):
     lf.write_text(json.dumps({"format": "phorhum-light/1", "code": [0.1] * 5}))
     with pytest.raises(LightError, match="5 values"):
         make_group_picture(scene, [a], out, light=lf, device="cpu")
+    with pytest.raises(ConfigError, match="positive"):
+        make_group_picture(scene, [a], out, device="cpu", exposure=0.0)
     lay = tmp_path / "lay.json"
     lay.write_text("{subjects: oops")
     with pytest.raises(ConfigError, match="not valid JSON"):

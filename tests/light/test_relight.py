@@ -109,3 +109,71 @@ def test_relight_cli(result, tmp_path):
                                  "--checkpoint", str(ck), "--device", "cpu"])
     assert r.exit_code == 0, r.output
     assert len(json.loads((tmp_path / "m.json").read_text())["code"]) == 16
+
+
+class _Shading:
+    """A stand-in shading network: s(n) = base + slope * max(n_z, 0), the same in every channel."""
+
+    def __init__(self, base: float, slope: float = 0.0):
+        from types import SimpleNamespace
+
+        self.base, self.slope, self.cfg = base, slope, SimpleNamespace(illum_dim=16)
+
+    def shade(self, n, code):
+        return self.base + self.slope * n[..., 2:3].clamp(min=0.0).expand_as(n)
+
+
+def test_exposure_gain_brings_a_bright_light_into_the_training_range():
+    from phorhum_cli.light.code import exposure_gain
+    from phorhum_cli.render.sh import EXPOSURE_PEAK_MAX, EXPOSURE_Q75_RANGE
+
+    code = np.zeros(16, np.float32)
+    assert EXPOSURE_Q75_RANGE[1] == 1.2 and EXPOSURE_PEAK_MAX == 1.7  # what synth exposes to
+    assert exposure_gain(_Shading(0.5), code) == 1.0  # dim: kept
+    assert exposure_gain(_Shading(1.1), code) == 1.0  # within the range: kept
+    assert abs(exposure_gain(_Shading(3.0), code) - 0.4) < 1e-6  # 75th percentile 3 -> 1.2
+    # directional: 75th percentile of max(n_z, 0) is 0.5 -> 1.55, peak 2.3 -> the peak bound 1.7 / 2.3
+    assert abs(exposure_gain(_Shading(0.8, 1.5), code) - 1.7 / 2.3) < 0.005
+
+
+def test_relight_exposure_scales_the_shading_and_is_recorded(result, tmp_path):
+    from phorhum_cli.light import fit_sh9, relight_colours, relight_result_dir
+    from phorhum_cli.light.code import exposure_gain
+
+    d, ck = result
+    model = _model(ck)
+    z = np.load(d / "surface.npz")
+    code = z["code"] + 0.5
+    paths = relight_result_dir(d, code, tmp_path / "half", model, frames=2, size=64, exposure=0.5)
+    rec = json.loads((tmp_path / "half" / "relight.json").read_text())
+    assert rec["exposure"] == {"gain": 0.5, "mode": "given"}
+    s, _ = relight_colours(model, z["albedo"], z["normals"], code)
+    with np.load(paths["relit"]) as r:
+        assert np.abs(r["shading"] - 0.5 * s).max() < 1e-5
+        assert np.abs(r["shaded"] - np.clip(z["albedo"] * 0.5 * s, 0, 1)).max() < 1e-5
+    light = json.loads(paths["light"].read_text())
+    sh9, _ = fit_sh9(model, code)
+    assert light["exposure_gain"] == 0.5 and np.abs(np.asarray(light["sh9"]) - 0.5 * sh9).max() < 1e-6
+    relight_result_dir(d, code, tmp_path / "auto", model, frames=2, size=64)
+    rec = json.loads((tmp_path / "auto" / "relight.json").read_text())
+    assert rec["exposure"]["mode"] == "auto" and abs(rec["exposure"]["gain"] - exposure_gain(model, code)) < 1e-9
+    with pytest.raises(LightError, match="positive"):
+        relight_result_dir(d, code, tmp_path / "neg", model, exposure=-1.0)
+    assert not (tmp_path / "neg").exists()
+
+
+def test_relight_cli_exposure_option(result, tmp_path):
+    import subprocess
+
+    d, ck = result
+    from phorhum_cli.light import save_light
+
+    lf = save_light(tmp_path / "l.json", np.zeros(16, np.float32))
+    for bad in ("bright", "0", "-2", "nan"):
+        r = subprocess.run([sys.executable, "-c", "from phorhum_cli.cli.app import main; main()", "relight", str(d),
+                            "--light", str(lf), "-o", str(tmp_path / "o"), "--exposure", bad, "--device", "cpu"],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, r.stderr
+        err = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+        assert len(err) == 1 and "--exposure" in err[0] and "Traceback" not in r.stderr
+        assert not (tmp_path / "o").exists()
