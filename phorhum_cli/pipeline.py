@@ -271,6 +271,38 @@ def find_person_crop(image: np.ndarray, name: str, matte: bool = False):
                       "mask": res.mask}
 
 
+LIGHT_FROM = ("auto", "person", "scene")
+"""Values of ``--light-from``: where in a photo its light is read (:func:`photo_light`)."""
+
+
+def photo_light(model, image: np.ndarray, name: str, device="cpu", light_from: str = "auto") -> tuple[np.ndarray, str]:
+    """The illumination code (L,) of a photo used as a light source, and where it was read:
+    ``"person"`` or ``"scene"``.
+
+    The encoder learnt its light from person crops framed as ``detect`` frames them, so a photo
+    with a person in it is read from that crop (matted as the model's input is): exactly the
+    code ``reconstruct`` estimates for that photo, so relighting with a photo and with its
+    reconstruction's ``light.json`` agree. A photo without a person (``auto``, or ``scene``
+    always) is read from its centre square, which the encoder has not seen the like of
+    (``light.code.exposure_gain`` keeps such a light in range). ``person`` requires one
+    (NoPersonError otherwise).
+    """
+    from .errors import ConfigError, NoPersonError
+    from .light import estimate_light
+
+    if light_from not in LIGHT_FROM:
+        raise ConfigError(f"--light-from {light_from!r}: use one of {', '.join(LIGHT_FROM)}")
+    if light_from != "scene":
+        try:
+            crop, _ = find_person_crop(image, name=name, matte=model.cfg.input_matte)
+        except NoPersonError:
+            if light_from == "person":
+                raise
+        else:
+            return estimate_light(model, crop, device, person=True), "person"
+    return estimate_light(model, image, device), "scene"
+
+
 def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint: str | Path | None = None,
                 resolution: int = 256, device: str = "auto", fmt: str = "glb", detect: bool = True,
                 texture: bool = False, texture_size: int = 2048, overwrite: bool = False,

@@ -39,6 +39,9 @@ def progress_callback() -> Iterator[ProgressFn]:
 EXPOSURE_HELP = ("Factor on the light's shading, or auto: a light brighter than any the network was trained "
                  "on (a sunny scene photo) is scaled into the training exposure range, others are kept.")
 
+LIGHT_FROM_HELP = ("Where a photo's light is read: auto (the person's crop if the photo shows one, as reconstruct "
+                   "reads it, else the whole scene), person or scene.")
+
 
 def parse_exposure(value: str) -> float | None:
     """``--exposure``: None for ``auto``, else a positive finite number (ConfigError otherwise)."""

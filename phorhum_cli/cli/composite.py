@@ -6,7 +6,7 @@ from typing import List, Optional
 
 import typer
 
-from .common import EXPOSURE_HELP
+from .common import EXPOSURE_HELP, LIGHT_FROM_HELP
 
 
 def composite(
@@ -21,6 +21,7 @@ def composite(
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     albedo: Optional[str] = typer.Option(None, "--albedo", help="photo (de-lit photo on the seen side) or network (the albedo field alone); default: each result's own (photo for photos reconstructed here)."),
     exposure: str = typer.Option("auto", "--exposure", help=EXPOSURE_HELP),
+    light_from: str = typer.Option("auto", "--light-from", help=LIGHT_FROM_HELP),
 ) -> None:
     """Re-shade each subject with the scene's light code, stand them on one ground plane and composite."""
     from phorhum_cli.composite import make_group_picture
@@ -30,7 +31,8 @@ def composite(
     with progress_callback() as cb:
         paths = make_group_picture(scene, subjects, out, layout=layout, checkpoint=checkpoint, light=light,
                                    device=device, resolution=resolution, overwrite=overwrite, progress=cb,
-                                   albedo=albedo, exposure=parse_exposure(exposure))
+                                   albedo=albedo, exposure=parse_exposure(exposure),
+                                   light_from=light_from)
     for k in ("image", "scene", "record"):
         console.print(f"{k}: {paths[k]}")
     console.print(f"layers: {', '.join(str(p.name) for k, p in paths.items() if k.startswith('layer'))}")

@@ -1,4 +1,4 @@
-"""``phorhum light``: estimate the illumination code of a photo (scene or person, no detection)."""
+"""``phorhum light``: estimate the illumination code of a photo (from its person's crop, or the whole scene)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,12 +6,15 @@ from typing import Optional
 
 import typer
 
+from .common import LIGHT_FROM_HELP
+
 
 def light(
     image: Path = typer.Argument(..., help="Any photo (JPEG/PNG): a scene or a person."),
     out: Path = typer.Option(Path("light.json"), "-o", "--out", help="Light file to write (JSON)."),
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network (default: the shipped weights)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
+    light_from: str = typer.Option("auto", "--light-from", help=LIGHT_FROM_HELP),
 ) -> None:
     """Write the 16-d illumination code l the encoder reads from IMAGE, and its SH9 fit.
 
@@ -19,17 +22,21 @@ def light(
     """
     from phorhum_cli.io.checkpoints import load_model, resolve_device
     from phorhum_cli.io.images import load_image
-    from phorhum_cli.light import estimate_light, save_fitted_light
+    from phorhum_cli.errors import ConfigError
+    from phorhum_cli.light import save_fitted_light
+    from phorhum_cli.pipeline import LIGHT_FROM, photo_light
 
     from .common import console
 
+    if light_from not in LIGHT_FROM:
+        raise ConfigError(f"--light-from {light_from!r}: use one of {', '.join(LIGHT_FROM)}")
     img = load_image(image)
     dev = resolve_device(device)
     model = load_model(checkpoint, dev)
-    code = estimate_light(model, img, dev)
-    _, err = save_fitted_light(out, model, code, dev, source=str(image),
+    code, kind = photo_light(model, img, str(image), dev, light_from)
+    _, err = save_fitted_light(out, model, code, dev, source=f"{image} ({kind})",
                                checkpoint=None if checkpoint is None else str(checkpoint))
-    console.print(f"light code ({code.size} values, |l| = {float((code ** 2).sum() ** 0.5):.3f}) "
+    console.print(f"light code read from the {'person' if kind == 'person' else 'whole scene'} ({code.size} values, |l| = {float((code ** 2).sum() ** 0.5):.3f}) "
                   f"and SH9 fit (relative error {err:.3f}) -> {out}")
 
 

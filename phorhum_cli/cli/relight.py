@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from .common import EXPOSURE_HELP
+from .common import EXPOSURE_HELP, LIGHT_FROM_HELP
 
 
 def relight(
@@ -20,12 +20,14 @@ def relight(
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     albedo: Optional[str] = typer.Option(None, "--albedo", help="photo (de-lit photo on the seen side) or network (the albedo field alone); default: what the reconstruction chose (result.json)."),
     exposure: str = typer.Option("auto", "--exposure", help=EXPOSURE_HELP),
+    light_from: str = typer.Option("auto", "--light-from", help=LIGHT_FROM_HELP),
 ) -> None:
     """New shaded colours a * s(n, l_new): relit mesh, front/back renders, turntable strip."""
     from phorhum_cli.errors import ConfigError
     from phorhum_cli.io.checkpoints import resolve_device
     from phorhum_cli.io.images import load_image
-    from phorhum_cli.light import estimate_light, load_light, relight_result_dir
+    from phorhum_cli.light import load_light, relight_result_dir
+    from phorhum_cli.pipeline import LIGHT_FROM, photo_light
     from phorhum_cli.texture.bake import resolve_model, read_result_dir
 
     from .common import console, parse_exposure, progress_callback
@@ -37,6 +39,8 @@ def relight(
 
         check_source(albedo)
     exp = parse_exposure(exposure)
+    if light_from not in LIGHT_FROM:
+        raise ConfigError(f"--light-from {light_from!r}: use one of {', '.join(LIGHT_FROM)}")
     if not 1 <= frames <= 64:
         raise ConfigError(f"--frames {frames} must be between 1 and 64")
     record, _ = read_result_dir(result_dir)
@@ -44,13 +48,14 @@ def relight(
     from phorhum_cli.io.checkpoints import load_model
     model = resolve_model(record, checkpoint, dev, None) or load_model(None, dev)
     if from_image is not None:
-        code, source = estimate_light(model, load_image(from_image), dev), str(from_image)
+        code, kind = photo_light(model, load_image(from_image), str(from_image), dev, light_from)
+        source = str(from_image)
     else:
-        code, source = load_light(light_file, model.cfg.illum_dim), str(light_file)
+        code, source, kind = load_light(light_file, model.cfg.illum_dim), str(light_file), None
     with progress_callback() as cb:
         paths = relight_result_dir(result_dir, code, out or (result_dir / "relit"), model, dev,
                                    frames=frames, light_source=source, overwrite=overwrite, progress=cb,
-                                   albedo=albedo, exposure=exp)
+                                   albedo=albedo, exposure=exp, light_from=kind)
     for k in ("mesh_relit", "front", "back", "turntable", "textured_glb"):
         if k in paths:
             console.print(f"{k}: {paths[k]}")

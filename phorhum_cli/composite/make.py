@@ -20,20 +20,21 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
                        light: str | Path | None = None, device: str = "auto", resolution: int = 256,
                        backend: str = "auto", overwrite: bool = False,
                        progress: ProgressFn | None = None, albedo: str | None = None,
-                       exposure: float | None = None) -> dict[str, Path]:
+                       exposure: float | None = None, light_from: str = "auto") -> dict[str, Path]:
     """Compose ``subjects`` into ``scene`` and write ``out`` (.png) and its companions.
 
     ``albedo``: ``photo`` or ``network`` for every subject (None: each result's own choice;
     photos reconstructed on the fly use ``photo``).
 
     Photos among ``subjects`` are reconstructed on the fly (into a temporary folder). The light
-    is the scene's code unless ``light`` (a light file) is given; ``exposure`` the factor on its
+    is the scene's code (read as ``light_from`` says: ``pipeline.photo_light``) unless ``light`` (a
+    light file) is given; ``exposure`` the factor on its
     shading (None: ``light.code.exposure_gain``, which brings a light brighter than any in the
     training data into its range). Returns name -> path.
     """
     from ..io.checkpoints import load_model, resolve_device
     from ..io.images import check_writable_dir, load_image
-    from ..light import estimate_light, load_light
+    from ..light import load_light
     from ..light.code import exposure_gain
     from ..texture.bake import resolve_model, read_result_dir
 
@@ -45,6 +46,10 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
         raise OutputError(f"{out} already exists; pass --overwrite or choose another -o")
     if exposure is not None and not (exposure > 0.0 and exposure < float("inf")):
         raise ConfigError(f"--exposure {exposure} must be a positive number (or auto)")
+    from ..pipeline import LIGHT_FROM
+
+    if light_from not in LIGHT_FROM:
+        raise ConfigError(f"--light-from {light_from!r}: use one of {', '.join(LIGHT_FROM)}")
     scene_rgb = load_image(scene)
     dev = resolve_device(device)
     if not subjects:
@@ -75,8 +80,12 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
         rec, _ = read_result_dir(d)
         first_ck = first_ck or rec.get("checkpoint")
     model = resolve_model({"checkpoint": first_ck}, checkpoint, dev, None) or load_model(None, dev)
-    code = (load_light(light, model.cfg.illum_dim) if light is not None
-            else estimate_light(model, scene_rgb, dev))
+    if light is not None:
+        code, kind = load_light(light, model.cfg.illum_dim), None
+    else:
+        from ..pipeline import photo_light
+
+        code, kind = photo_light(model, scene_rgb, str(scene), dev, light_from)
     gain = exposure_gain(model, code, dev) if exposure is None else float(exposure)
     if exposure is None and gain < 1.0:
         log.info("the scene's light is brighter than any the network was trained on; its shading is "
@@ -121,6 +130,7 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
         extra_group = {} if group is None else {"group": group.get("image"), "group_same_photo": same}
         return write_group(pic, out, names, extra={**extra_group, "scene": str(scene),
                                                    "light": str(light) if light else "from scene",
+                                                   "light_from": kind,
                                                    "albedo": [_albedo_of(d, albedo) for d in order],
                                                    "code": [float(c) for c in code],
                                                    "exposure": {"gain": gain, "mode": "auto" if exposure is None else "given"}})

@@ -97,12 +97,14 @@ def relight_atlas(model, atlas_npz: Path, texture_png: Path, code: np.ndarray, d
 def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | Path, model,
                        device="cpu", frames: int = 8, size: int = 384, light_source: str | None = None,
                        overwrite: bool = False, progress: ProgressFn | None = None,
-                       albedo: str | None = None, exposure: float | None = None) -> dict[str, Path]:
+                       albedo: str | None = None, exposure: float | None = None,
+                       light_from: str | None = None) -> dict[str, Path]:
     """Relight a reconstruction folder under ``code``; write into ``out_dir``; return name -> path.
 
     ``exposure``: the factor on the light's shading; None: :func:`~.code.exposure_gain` (1 for
     a light within the training data's exposure range, less for a brighter one). relight.json
-    records it.
+    records it, and ``light_from`` (where in the source photo the light was read: ``person`` or
+    ``scene``; None for a light file).
 
     ``albedo``: the per-vertex source relit, ``photo`` or ``network`` (None: result.json's
     ``albedo``, ``network`` for older results); a baked atlas is relit as it was baked.
@@ -177,7 +179,8 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
                 else:
                     p.unlink()
         (tmp / "relight.json").write_text(json.dumps({"format": "phorhum-relight/1", "result": str(result_dir),
-                                                      "light_source": light_source, "albedo": albedo,
+                                                      "light_source": light_source, "light_from": light_from,
+                                                      "albedo": albedo,
                                                       "exposure": {"gain": gain, "mode": "auto" if exposure is None else "given"},
                                                       "atlas_albedo": record.get("atlas_albedo", "network") if "textured_glb" in names else None,
                                                       "files": names}, indent=1))
