@@ -58,3 +58,18 @@ def parse_exposure(value: str) -> float | None:
     if not (math.isfinite(x) and x > 0.0):
         raise ConfigError(f"--exposure {value!r}: give auto or a positive number (e.g. 0.5 to halve the light)")
     return x
+
+
+def exposure_line(record: dict) -> str:
+    """One line on where the light was read and the exposure applied (relight.json / group JSON)."""
+    where = {"person": "the person in the photo", "scene": "the whole scene photo"}.get(record.get("light_from"),
+                                                                                       "the light file")
+    exp = record.get("exposure") or {}
+    gain = float(exp.get("gain", 1.0))
+    if exp.get("mode") == "given":
+        how = f"exposure x{gain:.2f} (--exposure)"
+    elif gain < 1.0:
+        how = f"exposure x{gain:.2f}: the light is brighter than any the network was trained on (--exposure 1 keeps it)"
+    else:
+        how = "exposure x1.00"
+    return f"light: read from {where}; {how}"

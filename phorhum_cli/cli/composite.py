@@ -1,6 +1,7 @@
 """``phorhum composite``: put reconstructed people into a scene photo under its light."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import List, Optional
 
@@ -26,7 +27,7 @@ def composite(
     """Re-shade each subject with the scene's light code, stand them on one ground plane and composite."""
     from phorhum_cli.composite import make_group_picture
 
-    from .common import console, parse_exposure, progress_callback
+    from .common import console, exposure_line, parse_exposure, progress_callback
 
     with progress_callback() as cb:
         paths = make_group_picture(scene, subjects, out, layout=layout, checkpoint=checkpoint, light=light,
@@ -36,6 +37,7 @@ def composite(
     for k in ("image", "scene", "record"):
         console.print(f"{k}: {paths[k]}")
     console.print(f"layers: {', '.join(str(p.name) for k, p in paths.items() if k.startswith('layer'))}")
+    console.print(exposure_line(json.loads(paths["record"].read_text())))
 
 
 def register(app: typer.Typer) -> None:

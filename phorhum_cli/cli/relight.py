@@ -1,6 +1,7 @@
 """``phorhum relight``: re-shade a reconstruction under the light of another photo or light file."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Optional
 
@@ -30,7 +31,7 @@ def relight(
     from phorhum_cli.pipeline import LIGHT_FROM, photo_light
     from phorhum_cli.texture.bake import resolve_model, read_result_dir
 
-    from .common import console, parse_exposure, progress_callback
+    from .common import console, exposure_line, parse_exposure, progress_callback
 
     if (from_image is None) == (light_file is None):
         raise ConfigError("pass exactly one of --from IMAGE or --light light.json")
@@ -59,6 +60,7 @@ def relight(
     for k in ("mesh_relit", "front", "back", "turntable", "textured_glb"):
         if k in paths:
             console.print(f"{k}: {paths[k]}")
+    console.print(exposure_line(json.loads(paths["record"].read_text())))
 
 
 def register(app: typer.Typer) -> None:

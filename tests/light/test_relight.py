@@ -177,3 +177,22 @@ def test_relight_cli_exposure_option(result, tmp_path):
         err = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
         assert len(err) == 1 and "--exposure" in err[0] and "Traceback" not in r.stderr
         assert not (tmp_path / "o").exists()
+
+
+def test_relight_cli_says_where_the_light_came_from_and_its_exposure(result, tmp_path):
+    from typer.testing import CliRunner
+
+    from phorhum_cli.cli.app import app
+    from phorhum_cli.cli.common import exposure_line
+    from phorhum_cli.light import save_light
+
+    d, ck = result
+    lf = save_light(tmp_path / "l.json", np.zeros(16, np.float32))
+    r = CliRunner().invoke(app, ["relight", str(d), "--light", str(lf), "-o", str(tmp_path / "o"),
+                                 "--frames", "2", "--device", "cpu", "--exposure", "0.5"])
+    assert r.exit_code == 0, r.output
+    assert "light: read from the light file; exposure x0.50 (--exposure)" in " ".join(r.output.split())
+    line = exposure_line({"light_from": "scene", "exposure": {"gain": 0.33, "mode": "auto"}})
+    assert line.startswith("light: read from the whole scene photo; exposure x0.33: the light is brighter")
+    assert exposure_line({"light_from": "person", "exposure": {"gain": 1.0, "mode": "auto"}}) == \
+        "light: read from the person in the photo; exposure x1.00"
