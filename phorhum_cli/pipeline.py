@@ -275,6 +275,15 @@ LIGHT_FROM = ("auto", "person", "scene")
 """Values of ``--light-from``: where in a photo its light is read (:func:`photo_light`)."""
 
 
+def check_light_from(light_from: str) -> str:
+    """``light_from`` if it is one of LIGHT_FROM, else ConfigError (before any work is done)."""
+    from .errors import ConfigError
+
+    if light_from not in LIGHT_FROM:
+        raise ConfigError(f"--light-from {light_from!r}: use one of {', '.join(LIGHT_FROM)}")
+    return light_from
+
+
 def photo_light(model, image: np.ndarray, name: str, device="cpu", light_from: str = "auto") -> tuple[np.ndarray, str]:
     """The illumination code (L,) of a photo used as a light source, and where it was read:
     ``"person"`` or ``"scene"``.
@@ -287,12 +296,10 @@ def photo_light(model, image: np.ndarray, name: str, device="cpu", light_from: s
     (``light.code.exposure_gain`` keeps such a light in range). ``person`` requires one
     (NoPersonError otherwise).
     """
-    from .errors import ConfigError, NoPersonError
+    from .errors import NoPersonError
     from .light import estimate_light
 
-    if light_from not in LIGHT_FROM:
-        raise ConfigError(f"--light-from {light_from!r}: use one of {', '.join(LIGHT_FROM)}")
-    if light_from != "scene":
+    if check_light_from(light_from) != "scene":
         try:
             crop, _ = find_person_crop(image, name=name, matte=model.cfg.input_matte)
         except NoPersonError:

@@ -44,19 +44,17 @@ LIGHT_FROM_HELP = ("Where a photo's light is read: auto (the person's crop if th
 
 
 def parse_exposure(value: str) -> float | None:
-    """``--exposure``: None for ``auto``, else a positive finite number (ConfigError otherwise)."""
-    import math
-
+    """``--exposure``: None for ``auto``, else a positive finite number (ConfigError / LightError)."""
     from phorhum_cli.errors import ConfigError
+    from phorhum_cli.light.code import check_exposure
 
     if value.strip().lower() == "auto":
         return None
     try:
         x = float(value)
     except ValueError:
-        x = float("nan")
-    if not (math.isfinite(x) and x > 0.0):
-        raise ConfigError(f"--exposure {value!r}: give auto or a positive number (e.g. 0.5 to halve the light)")
+        raise ConfigError(f"--exposure {value!r}: give auto or a positive number (e.g. 0.5 to halve the light)") from None
+    check_exposure(x)
     return x
 
 

@@ -22,14 +22,12 @@ def light(
     """
     from phorhum_cli.io.checkpoints import load_model, resolve_device
     from phorhum_cli.io.images import load_image
-    from phorhum_cli.errors import ConfigError
     from phorhum_cli.light import save_fitted_light
-    from phorhum_cli.pipeline import LIGHT_FROM, photo_light
+    from phorhum_cli.pipeline import check_light_from, photo_light
 
     from .common import console
 
-    if light_from not in LIGHT_FROM:
-        raise ConfigError(f"--light-from {light_from!r}: use one of {', '.join(LIGHT_FROM)}")
+    check_light_from(light_from)
     img = load_image(image)
     dev = resolve_device(device)
     model = load_model(checkpoint, dev)

@@ -28,7 +28,7 @@ def relight(
     from phorhum_cli.io.checkpoints import resolve_device
     from phorhum_cli.io.images import load_image
     from phorhum_cli.light import load_light, relight_result_dir
-    from phorhum_cli.pipeline import LIGHT_FROM, photo_light
+    from phorhum_cli.pipeline import check_light_from, photo_light
     from phorhum_cli.texture.bake import resolve_model, read_result_dir
 
     from .common import console, exposure_line, parse_exposure, progress_callback
@@ -40,8 +40,7 @@ def relight(
 
         check_source(albedo)
     exp = parse_exposure(exposure)
-    if light_from not in LIGHT_FROM:
-        raise ConfigError(f"--light-from {light_from!r}: use one of {', '.join(LIGHT_FROM)}")
+    check_light_from(light_from)
     if not 1 <= frames <= 64:
         raise ConfigError(f"--frames {frames} must be between 1 and 64")
     record, _ = read_result_dir(result_dir)

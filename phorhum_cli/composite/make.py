@@ -44,12 +44,11 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
     check_writable_dir(out.parent if str(out.parent) else Path("."))
     if out.exists() and not overwrite:
         raise OutputError(f"{out} already exists; pass --overwrite or choose another -o")
-    if exposure is not None and not (exposure > 0.0 and exposure < float("inf")):
-        raise ConfigError(f"--exposure {exposure} must be a positive number (or auto)")
-    from ..pipeline import LIGHT_FROM
+    from ..light.code import check_exposure
+    from ..pipeline import check_light_from
 
-    if light_from not in LIGHT_FROM:
-        raise ConfigError(f"--light-from {light_from!r}: use one of {', '.join(LIGHT_FROM)}")
+    check_exposure(exposure)
+    check_light_from(light_from)
     scene_rgb = load_image(scene)
     dev = resolve_device(device)
     if not subjects:

@@ -65,6 +65,12 @@ def estimate_light(model, image_rgb: np.ndarray, device="cpu", person: bool = Fa
     return code.float().cpu().numpy()
 
 
+def check_exposure(exposure: float | None) -> None:
+    """LightError unless ``exposure`` is None (auto) or a positive finite factor."""
+    if exposure is not None and not (math.isfinite(exposure) and exposure > 0.0):
+        raise LightError(f"--exposure {exposure}: give auto or a positive number (e.g. 0.5 to halve the light)")
+
+
 def exposure_gain(model, code: np.ndarray, device="cpu", n_dirs: int = 2000) -> float:
     """The factor (<= 1) that brings the shading s(n, code) of ``model`` into the exposure range of
     its training data, applied wherever a light is put onto a subject (``relight``, ``composite``).

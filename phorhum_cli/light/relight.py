@@ -117,7 +117,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     from ..io.meshes import write_mesh
     from ..render.mesh_render import render_mesh, turn_around
     from ..texture.bake import upright_transform, read_result_dir
-    from .code import exposure_gain, save_fitted_light
+    from .code import check_exposure, exposure_gain, save_fitted_light
 
     cb = progress or (lambda *a: None)
     result_dir, out_dir = Path(result_dir), Path(out_dir)
@@ -131,8 +131,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     if out_dir.exists() and not overwrite:
         raise OutputError(f"{out_dir} already exists; pass --overwrite or choose another -o")
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    if exposure is not None and not (np.isfinite(exposure) and exposure > 0.0):
-        raise LightError(f"exposure {exposure} must be a positive number (or auto)")
+    check_exposure(exposure)
     gain = exposure_gain(model, code, device) if exposure is None else float(exposure)
     if exposure is None and gain < 1.0:
         log.info("the light is brighter than any the network was trained on; its shading is scaled "

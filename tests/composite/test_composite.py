@@ -112,7 +112,7 @@ def test_bad_inputs_raise_typed_errors_and_write_nothing(two, tmp_path):
     lf.write_text(json.dumps({"format": "phorhum-light/1", "code": [0.1] * 5}))
     with pytest.raises(LightError, match="5 values"):
         make_group_picture(scene, [a], out, light=lf, device="cpu")
-    with pytest.raises(ConfigError, match="positive"):
+    with pytest.raises(LightError, match="positive"):
         make_group_picture(scene, [a], out, device="cpu", exposure=0.0)
     lay = tmp_path / "lay.json"
     lay.write_text("{subjects: oops")
