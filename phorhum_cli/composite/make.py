@@ -35,7 +35,7 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
     from ..io.checkpoints import load_model, resolve_device
     from ..io.images import check_writable_dir, load_image
     from ..light import load_light
-    from ..light.code import exposure_gain
+    from ..light.code import resolve_exposure
     from ..texture.bake import resolve_model, read_result_dir
 
     out = Path(out)
@@ -85,10 +85,7 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
         from ..pipeline import photo_light
 
         code, kind = photo_light(model, scene_rgb, str(scene), dev, light_from)
-    gain = exposure_gain(model, code, dev) if exposure is None else float(exposure)
-    if exposure is None and gain < 1.0:
-        log.info("the scene's light is brighter than any the network was trained on; its shading is "
-                 "scaled by %.2f into the training exposure range (pass --exposure to choose)", gain)
+    gain, exposure_record = resolve_exposure(model, code, exposure, dev)
     work = Path(tempfile.mkdtemp(prefix=".phorhum-subjects-")) if photos else None
     try:
         order = []
@@ -132,7 +129,7 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
                                                    "light_from": kind,
                                                    "albedo": [_albedo_of(d, albedo) for d in order],
                                                    "code": [float(c) for c in code],
-                                                   "exposure": {"gain": gain, "mode": "auto" if exposure is None else "given"}})
+                                                   "exposure": exposure_record})
     finally:
         if work is not None:
             shutil.rmtree(work, ignore_errors=True)

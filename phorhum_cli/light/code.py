@@ -92,6 +92,18 @@ def exposure_gain(model, code: np.ndarray, device="cpu", n_dirs: int = 2000) -> 
     return float(min(1.0, EXPOSURE_Q75_RANGE[1] / max(q75, 1e-6), EXPOSURE_PEAK_MAX / max(peak, 1e-6)))
 
 
+def resolve_exposure(model, code: np.ndarray, exposure: float | None, device="cpu") -> tuple[float, dict]:
+    """The factor on a light's shading and its record for relight.json / the group JSON:
+    ``exposure`` as given, or :func:`exposure_gain` when it is None (auto, logged when it dims
+    the light). -> (gain, {"gain", "mode"})."""
+    check_exposure(exposure)
+    gain = exposure_gain(model, code, device) if exposure is None else float(exposure)
+    if exposure is None and gain < 1.0:
+        log.info("the light is brighter than any the network was trained on; its shading is scaled "
+                 "by %.2f into the training exposure range (pass --exposure to choose)", gain)
+    return gain, {"gain": gain, "mode": "auto" if exposure is None else "given"}
+
+
 def save_light(path: str | Path, code: np.ndarray, source: str | None = None,
                sh9: np.ndarray | None = None, checkpoint: str | None = None,
                sh9_rel_error: float | None = None, sh9_dirs: int | None = None,

@@ -117,7 +117,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     from ..io.meshes import write_mesh
     from ..render.mesh_render import render_mesh, turn_around
     from ..texture.bake import upright_transform, read_result_dir
-    from .code import check_exposure, exposure_gain, save_fitted_light
+    from .code import resolve_exposure, save_fitted_light
 
     cb = progress or (lambda *a: None)
     result_dir, out_dir = Path(result_dir), Path(out_dir)
@@ -131,11 +131,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
     if out_dir.exists() and not overwrite:
         raise OutputError(f"{out_dir} already exists; pass --overwrite or choose another -o")
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    check_exposure(exposure)
-    gain = exposure_gain(model, code, device) if exposure is None else float(exposure)
-    if exposure is None and gain < 1.0:
-        log.info("the light is brighter than any the network was trained on; its shading is scaled "
-                 "by %.2f into the training exposure range (pass --exposure to choose)", gain)
+    gain, exposure_record = resolve_exposure(model, code, exposure, device)
     v, f = surf["vertices"], surf["faces"].astype(np.int64)
     shading, shaded = relight_colours(model, surf["albedo"], surf["normals"], code, device, gain)
     with staged_dir(out_dir) as tmp:
@@ -180,7 +176,7 @@ def relight_result_dir(result_dir: str | Path, code: np.ndarray, out_dir: str | 
         (tmp / "relight.json").write_text(json.dumps({"format": "phorhum-relight/1", "result": str(result_dir),
                                                       "light_source": light_source, "light_from": light_from,
                                                       "albedo": albedo,
-                                                      "exposure": {"gain": gain, "mode": "auto" if exposure is None else "given"},
+                                                      "exposure": exposure_record,
                                                       "atlas_albedo": record.get("atlas_albedo", "network") if "textured_glb" in names else None,
                                                       "files": names}, indent=1))
         names["record"] = "relight.json"
