@@ -30,6 +30,8 @@ class Encoding:
     """(B, illum_dim) illumination code l."""
     body: list | None = None
     """Per image, the fitted body as a :class:`phorhum_cli.body.field.BodySDF` (prior ``body``)."""
+    image: torch.Tensor | None = None
+    """(B, 3, H, W) the input image, which the colour head reads at pi(x) (``albedo_rgb`` only)."""
 
 
 class Phorhum(nn.Module):
@@ -50,7 +52,8 @@ class Phorhum(nn.Module):
     def encode(self, image: torch.Tensor) -> Encoding:
         """image (B, 3, H, W) float in [0, 1] -> Encoding. H = W = cfg.image_size."""
         feats, bottleneck = self.unet(image)
-        return Encoding(feats.contiguous(memory_format=torch.channels_last), self.illum(bottleneck))
+        return Encoding(feats.contiguous(memory_format=torch.channels_last), self.illum(bottleneck),
+                        image=image if self.cfg.albedo_rgb else None)
 
     def sample_features(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
         """Pixel access b(G(I), pi(x)): points (B, N, 3) -> features (B, N, C).
@@ -86,7 +89,16 @@ class Phorhum(nn.Module):
                 raise ConfigError("this network reconstructs around a fitted body (prior 'body'): "
                                   "give it one (phorhum reconstruct fits it; Encoding.body)")
             body = torch.cat([enc.body[b].features(points[b]) for b in range(B)])  # (BN, 7)
-        sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center, body)
+        colour_in = None
+        if self.cfg.albedo_rgb:
+            if enc.image is None:
+                from ..errors import ConfigError
+
+                raise ConfigError("this network's colour head reads the input image: encode it with Phorhum.encode")
+            rgb = sample_map(enc.image, camera.project(points), "bilinear")  # (B, N, 3)
+            code = enc.code[:, None, :].expand(B, N, enc.code.shape[-1])
+            colour_in = torch.cat([rgb, code.to(rgb.dtype)], dim=-1).reshape(B * N, -1)  # (BN, 3 + L)
+        sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center, body, colour_in)
         return sdf.view(B, N), albedo.view(B, N, 3)
 
     def query_sdf(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
@@ -150,6 +162,9 @@ def grow_from(model: Phorhum, state: dict[str, torch.Tensor]) -> list[str]:
     grown = []
     with torch.no_grad():
         for k, v in own.items():
+            if k not in state and k.startswith("field.colour.") and model.cfg.albedo_rgb:
+                grown.append(f"{k} (new colour head)")  # keeps its init: the last layer is zero
+                continue
             if k not in state:
                 raise ConfigError(f"--init: the checkpoint has no tensor {k!r}; it is not a smaller twin of this network")
             w = state[k].to(v.dtype)
@@ -162,7 +177,7 @@ def grow_from(model: Phorhum, state: dict[str, torch.Tensor]) -> list[str]:
             else:
                 raise ConfigError(f"--init: tensor {k!r} has shape {tuple(w.shape)} in the checkpoint but "
                                   f"{tuple(v.shape)} here; only f's input may grow")
-        if grown and model.cfg.prior == "body":
+        if any(not g.endswith("(new colour head)") for g in grown) and model.cfg.prior == "body":
             # The old SDF output was a residual to another prior: start the new one at zero
             # (the field is then exactly the body's SDF), keep the albedo head and every
             # hidden layer, which hold what the old network learnt from images.

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import logging
 import shutil
 
@@ -11,7 +12,7 @@ import torch
 from safetensors.torch import load_file
 
 from phorhum_cli.config import ModelConfig
-from phorhum_cli.errors import OutputError
+from phorhum_cli.errors import ConfigError, OutputError
 from phorhum_cli.io.checkpoints import load_model
 from phorhum_cli.model.phorhum import build_model
 from phorhum_cli.train.config import TrainConfig
@@ -113,3 +114,23 @@ def test_corrupt_examples_are_skipped(sphere_data, tmp_path, caplog):
     with open(tmp_path / "run" / "log.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert int(rows[0]["skipped"]) >= 2
+
+
+def test_train_only_the_colour_head(sphere_data, tmp_path):
+    """--set train_only=field.colour: the head learns the spheres' colours from the pixel while
+    every other weight (the geometry included) stays exactly as initialised."""
+    mcfg = dataclasses.replace(ModelConfig.tiny(), albedo_rgb=16)
+    cfg = TrainConfig.tiny().replace(steps=100, checkpoint_every=100, train_only="field.colour")
+    torch.manual_seed(cfg.seed)
+    start = build_model(mcfg)
+    before = _probe(start, sphere_data, cfg)
+    train(sphere_data, tmp_path / "run", mcfg, cfg)
+    trained = load_model(tmp_path / "run" / "last.safetensors")
+    after = _probe(trained, sphere_data, cfg)
+    s0, s1 = start.state_dict(), trained.state_dict()
+    changed = [k for k in s0 if not torch.equal(s0[k], s1[k])]
+    assert changed and all(k.startswith("field.colour.") for k in changed), changed
+    assert after["surf"] == before["surf"] and after["acc_near"] == before["acc_near"]
+    assert after["albedo"] < before["albedo"] - 0.015, (before, after)  # 0.182 -> 0.159 when written
+    with pytest.raises(ConfigError, match="matches no parameter"):
+        train(sphere_data, tmp_path / "none", mcfg, cfg.replace(train_only="nothing.here"))
