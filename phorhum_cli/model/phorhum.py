@@ -62,7 +62,7 @@ class Phorhum(nn.Module):
         whose derivative is continuous across texels, so the SDF's gradient (the normals) is too.
         """
         uv = camera.project(points)  # (B, N, 2)
-        return sample_map(enc.features, uv, self.cfg.feature_interp)  # (B, N, C)
+        return sample_map(enc.features, uv, self.cfg.feature_interp, self.training and torch.is_grad_enabled())  # (B, N, C)
 
     # ------------------------------------------------------------------------------ fields
     def query(self, enc: Encoding, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -18,13 +18,15 @@ import torch
 import torch.nn.functional as F
 
 
-def sample_map(features: torch.Tensor, uv: torch.Tensor, mode: str) -> torch.Tensor:
+def sample_map(features: torch.Tensor, uv: torch.Tensor, mode: str, training: bool = False) -> torch.Tensor:
     """features (B, C, h, w), uv (B, N, 2) NDC in [-1, 1] (align_corners=False, border
-    padding) -> (B, N, C) read with ``mode`` ("bilinear" | "bicubic" | "bspline")."""
+    padding) -> (B, N, C) read with ``mode`` ("bilinear" | "bicubic" | "bspline").
+    ``training``: the read must allow a double backward (below) even if the map is frozen."""
     if mode == "bspline":
         # Frozen features (inference: meshing, normals) take the fused gather; features that
-        # train need the eikonal loss's double backward, which only the bilinear reads have.
-        if features.requires_grad:
+        # train need the eikonal loss's double backward, which only the bilinear reads have
+        # (so does a frozen map in training, e.g. ``train_only``: the points' gradient).
+        if features.requires_grad or training:
             return _bspline_reads(features, uv)
         return _bspline_gather(features, uv)
     if mode not in ("bilinear", "bicubic"):
