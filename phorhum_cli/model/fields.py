@@ -117,13 +117,17 @@ class ImplicitField(nn.Module):
 
     def forward(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
                 center: torch.Tensor, body: torch.Tensor | None = None,
-                colour_in: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                colour_in: torch.Tensor | None = None, sdf_only: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """feats (N, C), xn (N, 3) normalised, x_metric (N, 3) metres, body (N, 7) body features
         [d, n, r] (prior ``body`` only), colour_in (N, 3 + L) the input image's colour at pi(x)
-        and the illumination code (``albedo_rgb`` only) -> (sdf (N,), albedo (N, 3))."""
+        and the illumination code (``albedo_rgb`` only) -> (sdf (N,), albedo (N, 3)).
+        ``sdf_only``: the caller discards the albedo, so the colour head is skipped (the SDF
+        never reads it) and the albedo returned lacks its correction."""
         if self.cfg.prior == "body" and body is None:
             raise ValueError("a body-prior field needs body features (Encoding.body)")
-        if self.colour is not None and colour_in is None:
+        if sdf_only:
+            colour_in = None
+        elif self.colour is not None and colour_in is None:
             raise ValueError("a field with a colour head needs the image colour and light (colour_in)")
         if not torch.is_grad_enabled():
             return self._forward_frozen(feats, xn, x_metric, center, body, colour_in)
@@ -149,7 +153,7 @@ class ImplicitField(nn.Module):
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
         sdf = self.residual_scale * res + prior
         logit = o[:, 1:]
-        if self.colour is not None:
+        if self.colour is not None and colour_in is not None:
             logit = logit + self.colour(torch.cat([h, colour_in], dim=-1))
         albedo = torch.sigmoid(logit)
         return sdf, albedo
@@ -210,7 +214,7 @@ class ImplicitField(nn.Module):
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
         torch.add(prior, res, alpha=self.residual_scale, out=sdf[s:e])
         logit = o[:, 1:]
-        if self.colour is not None:
+        if self.colour is not None and colour_in is not None:
             # small ((n, W + 3 + L) in, (n, albedo_rgb) hidden, in float32): allocated per chunk
             logit = logit + self.colour(torch.cat([h.float(), colour_in[s:e].float()], dim=-1))
         torch.sigmoid(logit, out=albedo[s:e])

@@ -65,19 +65,21 @@ class Phorhum(nn.Module):
         return sample_map(enc.features, uv, self.cfg.feature_interp, self.training and torch.is_grad_enabled())  # (B, N, C)
 
     # ------------------------------------------------------------------------------ fields
-    def query(self, enc: Encoding, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """points (B, N, 3) -> (sdf (B, N), albedo (B, N, 3))."""
+    def query(self, enc: Encoding, points: torch.Tensor, sdf_only: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """points (B, N, 3) -> (sdf (B, N), albedo (B, N, 3)); ``sdf_only``: the albedo is not
+        wanted (the colour head is skipped, see ImplicitField.forward)."""
         B, N, _ = points.shape
         if N > QUERY_CHUNK and not torch.is_grad_enabled():
             # Inference: chunks, so the features and body queries of a 64^3 batch never
             # allocate (and fault in) hundreds of MB at once; the field reuses its buffers.
             sdf, albedo = points.new_empty(B, N), points.new_empty(B, N, 3)
             for s in range(0, N, QUERY_CHUNK):
-                sdf[:, s:s + QUERY_CHUNK], albedo[:, s:s + QUERY_CHUNK] = self._query(enc, points[:, s:s + QUERY_CHUNK])
+                sdf[:, s:s + QUERY_CHUNK], albedo[:, s:s + QUERY_CHUNK] = self._query(enc, points[:, s:s + QUERY_CHUNK],
+                                                                                   sdf_only)
             return sdf, albedo
-        return self._query(enc, points)
+        return self._query(enc, points, sdf_only)
 
-    def _query(self, enc: Encoding, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _query(self, enc: Encoding, points: torch.Tensor, sdf_only: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         B, N, _ = points.shape
         z = self.sample_features(enc, points).reshape(B * N, -1)  # (BN, C)
         x = points.reshape(B * N, 3)
@@ -90,7 +92,7 @@ class Phorhum(nn.Module):
                                   "give it one (phorhum reconstruct fits it; Encoding.body)")
             body = torch.cat([enc.body[b].features(points[b]) for b in range(B)])  # (BN, 7)
         colour_in = None
-        if self.cfg.albedo_rgb:
+        if self.cfg.albedo_rgb and not sdf_only:
             if enc.image is None:
                 from ..errors import ConfigError
 
@@ -98,12 +100,12 @@ class Phorhum(nn.Module):
             rgb = sample_map(enc.image, camera.project(points), "bilinear")  # (B, N, 3)
             code = enc.code[:, None, :].expand(B, N, enc.code.shape[-1])
             colour_in = torch.cat([rgb, code.to(rgb.dtype)], dim=-1).reshape(B * N, -1)  # (BN, 3 + L)
-        sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center, body, colour_in)
+        sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center, body, colour_in, sdf_only)
         return sdf.view(B, N), albedo.view(B, N, 3)
 
     def query_sdf(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
         """points (B, N, 3) -> sdf (B, N)."""
-        return self.query(enc, points)[0]
+        return self.query(enc, points, sdf_only=True)[0]
 
     def query_with_normals(self, enc: Encoding, points: torch.Tensor, create_graph: bool = False
                            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

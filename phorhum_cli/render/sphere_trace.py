@@ -38,14 +38,6 @@ class RaySdf:
         self.z = z.reshape(B * N, -1)  # (BN, C)
         self.N = N
         self.bodies = enc.body if model.cfg.prior == "body" else None
-        self.colour_in = None
-        if getattr(model.cfg, "albedo_rgb", 0):
-            # the colour head's input is constant along a camera ray, like its features
-            from ..model.sampling import sample_map
-
-            rgb = sample_map(enc.image, camera.project(dirs * camera.SUBJECT_DISTANCE), "bilinear")  # (B, N, 3)
-            code = enc.code[:, None, :].expand(B, N, enc.code.shape[-1]).to(rgb.dtype)
-            self.colour_in = torch.cat([rgb, code], dim=-1).reshape(B * N, -1)  # (BN, 3 + L)
 
     def _body(self, points: torch.Tensor, ray: torch.Tensor) -> torch.Tensor | None:
         """Body features (M, 7) of points on rays ``ray`` (M,), each from its own image's body."""
@@ -61,7 +53,7 @@ class RaySdf:
     def __call__(self, points: torch.Tensor, ray: torch.Tensor) -> torch.Tensor:
         m = self.model
         sdf, _ = m.field(self.z[ray], camera.normalise_points(points), points, m.center, self._body(points, ray),
-                         None if self.colour_in is None else self.colour_in[ray])
+                         sdf_only=True)
         return sdf
 
 

@@ -92,5 +92,9 @@ def test_ray_sdf_and_errors_with_a_head(pair):
     assert float((ray - direct).abs().max()) < 1e-6
     with pytest.raises(ConfigError, match="colour head"):
         new.query(dataclasses.replace(enc, image=None), pts[None])
+    # the SDF alone skips the head (meshing, sphere tracing): it needs no image and is the same
+    with torch.no_grad():
+        alone = new.query_sdf(dataclasses.replace(enc, image=None), pts[None])[0]
+    assert float((alone - direct).abs().max()) == 0.0
     with pytest.raises(ConfigError, match="albedo_rgb"):
         _cfg(albedo_rgb=-1)
