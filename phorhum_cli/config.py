@@ -92,16 +92,6 @@ class ModelConfig:
     body_carve: float = 0.0
     """Prior ``body``: bound (m) of how far f may carve *into* the fitted body (f > 0);
     0: the same bound as ``body_residual``. See :func:`phorhum_cli.model.fields.bound_residual`."""
-    albedo_rgb: int = 0
-    """Width of the colour head (0: off, the paper's f): the albedo's logits get the output of a
-    small MLP of [f's last hidden layer, the input image's colour at pi(x) (bilinear, the
-    network's own input), the illumination code l] added to them. f alone carries colour only
-    through the 64² feature map that also carries the geometry, and a short CPU training left
-    its albedo washed out (a magenta top came out grey); the head sees the pixel itself and
-    the light, which is what de-lighting needs (a = I / s). Its last layer starts at zero, so a
-    network grown from weights without it (``--init``) starts as that network; the SDF never
-    reads it, so training the head alone (``--set train_only=field.colour``) keeps the geometry
-    bit for bit."""
     input_matte: bool = True
     """The network sees the person on a white background: training replaces the render's
     background using its mask, and ``reconstruct`` mattes the photo with the detector's
@@ -115,7 +105,6 @@ class ModelConfig:
                "dec_channels may have at most len(enc_channels) - 1 layers")
         _check(self.mlp_depth >= 2, "mlp_depth must be >= 2")
         _check(self.illum_dim > 0 and self.feature_dim > 0, "illum_dim and feature_dim must be > 0")
-        _check(0 <= self.albedo_rgb <= 1024, f"albedo_rgb {self.albedo_rgb} must be in [0, 1024] (0: off)")
         _check(self.body_residual > 0 and 0 <= self.body_carve <= self.body_residual,
                f"body_carve {self.body_carve} must lie in [0, body_residual = {self.body_residual}]")
         _check(self.prior in PRIORS, f"prior {self.prior!r} is not one of {', '.join(PRIORS)}")

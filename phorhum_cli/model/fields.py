@@ -98,13 +98,6 @@ class ImplicitField(nn.Module):
             d = cfg.mlp_width
         self.layers = nn.ModuleList(layers)
         self.out = nn.Linear(cfg.mlp_width, 4)
-        self.colour = None
-        if cfg.albedo_rgb:
-            # [h, rgb, l] -> albedo logit correction; starts at zero (see ModelConfig.albedo_rgb)
-            self.colour = nn.Sequential(nn.Linear(cfg.mlp_width + 3 + cfg.illum_dim, cfg.albedo_rgb), nn.SiLU(),
-                                        nn.Linear(cfg.albedo_rgb, 3))
-            nn.init.zeros_(self.colour[2].weight)
-            nn.init.zeros_(self.colour[2].bias)
         # Geometric init: sdf(x) ~ |x_norm| * s - r at start, via a small last layer and a bias.
         nn.init.normal_(self.out.weight, 0.0, 1e-3)
         nn.init.zeros_(self.out.bias)
@@ -116,21 +109,13 @@ class ImplicitField(nn.Module):
         where the CPU multiplies bfloat16 natively, :func:`bf16_native`)."""
 
     def forward(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
-                center: torch.Tensor, body: torch.Tensor | None = None,
-                colour_in: torch.Tensor | None = None, sdf_only: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+                center: torch.Tensor, body: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """feats (N, C), xn (N, 3) normalised, x_metric (N, 3) metres, body (N, 7) body features
-        [d, n, r] (prior ``body`` only), colour_in (N, 3 + L) the input image's colour at pi(x)
-        and the illumination code (``albedo_rgb`` only) -> (sdf (N,), albedo (N, 3)).
-        ``sdf_only``: the caller discards the albedo, so the colour head is skipped (the SDF
-        never reads it) and the albedo returned lacks its correction."""
+        [d, n, r] (prior ``body`` only) -> (sdf (N,), albedo (N, 3))."""
         if self.cfg.prior == "body" and body is None:
             raise ValueError("a body-prior field needs body features (Encoding.body)")
-        if sdf_only:
-            colour_in = None
-        elif self.colour is not None and colour_in is None:
-            raise ValueError("a field with a colour head needs the image colour and light (colour_in)")
         if not torch.is_grad_enabled():
-            return self._forward_frozen(feats, xn, x_metric, center, body, colour_in)
+            return self._forward_frozen(feats, xn, x_metric, center, body)
         parts = [feats, positional_encoding(xn, self.cfg.pe_freqs)]
         if self.cfg.prior == "body":
             parts.append(body_inputs(body, self.cfg))
@@ -152,15 +137,11 @@ class ImplicitField(nn.Module):
             q = (x_metric - center) / self.axes
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
         sdf = self.residual_scale * res + prior
-        logit = o[:, 1:]
-        if self.colour is not None and colour_in is not None:
-            logit = logit + self.colour(torch.cat([h, colour_in], dim=-1))
-        albedo = torch.sigmoid(logit)
+        albedo = torch.sigmoid(o[:, 1:])
         return sdf, albedo
 
     def _forward_frozen(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
-                        center: torch.Tensor, body: torch.Tensor | None,
-                        colour_in: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                        center: torch.Tensor, body: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """:meth:`forward` without autograd (meshing, colour, baking, tracing at inference), the
         same arithmetic in chunks of FROZEN_CHUNK points through buffers kept between calls.
 
@@ -171,7 +152,7 @@ class ImplicitField(nn.Module):
         connection's concatenation is a buffer whose tail holds f's input, and its 1/sqrt(2) is
         the matmul's alpha. Same outputs as :meth:`forward` to fp32 rounding (tests check)."""
         if self.frozen_bf16 and self.skip_at >= 1 and feats.dtype == torch.float32:
-            return self._forward_frozen_bf16(feats, xn, x_metric, center, body, colour_in)
+            return self._forward_frozen_bf16(feats, xn, x_metric, center, body)
         N, dt, dev = feats.shape[0], feats.dtype, feats.device
         W = self.cfg.mlp_width
         sdf = feats.new_empty(N)
@@ -197,14 +178,12 @@ class ImplicitField(nn.Module):
                 F.silu(out, inplace=True)
                 h = out
             o = torch.addmm(self.out.bias, h, self.out.weight.t(), out=ws["o"][:n])  # (n, 4)
-            self._write_outputs(o, s, e, x_metric, center, body, sdf, albedo, h, colour_in)
+            self._write_outputs(o, s, e, x_metric, center, body, sdf, albedo)
         return sdf, albedo
 
     def _write_outputs(self, o: torch.Tensor, s: int, e: int, x_metric: torch.Tensor, center: torch.Tensor,
-                       body: torch.Tensor | None, sdf: torch.Tensor, albedo: torch.Tensor,
-                       h: torch.Tensor | None = None, colour_in: torch.Tensor | None = None) -> None:
-        """The last layer's output o (n, 4) float32 of points s:e -> sdf[s:e], albedo[s:e];
-        h (n, W) the last hidden layer (the colour head's input, with colour_in[s:e])."""
+                       body: torch.Tensor | None, sdf: torch.Tensor, albedo: torch.Tensor) -> None:
+        """The last layer's output o (n, 4) float32 of points s:e -> sdf[s:e], albedo[s:e]."""
         res = o[:, 0]
         if self.cfg.prior == "body":
             prior = body[s:e, 0]
@@ -213,15 +192,10 @@ class ImplicitField(nn.Module):
             q = (x_metric[s:e] - center) / self.axes
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
         torch.add(prior, res, alpha=self.residual_scale, out=sdf[s:e])
-        logit = o[:, 1:]
-        if self.colour is not None and colour_in is not None:
-            # small ((n, W + 3 + L) in, (n, albedo_rgb) hidden, in float32): allocated per chunk
-            logit = logit + self.colour(torch.cat([h.float(), colour_in[s:e].float()], dim=-1))
-        torch.sigmoid(logit, out=albedo[s:e])
+        torch.sigmoid(o[:, 1:], out=albedo[s:e])
 
     def _forward_frozen_bf16(self, feats: torch.Tensor, xn: torch.Tensor, x_metric: torch.Tensor,
-                             center: torch.Tensor, body: torch.Tensor | None,
-                             colour_in: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                             center: torch.Tensor, body: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """:meth:`_forward_frozen` with every product in bfloat16 (oneDNN sums in float32).
 
         f's input is split into two bfloat16 parts, hi = bf16(x) and lo = bf16(x - hi), read by
@@ -260,7 +234,7 @@ class ImplicitField(nn.Module):
                 F.silu(out, inplace=True)
                 h = out
             o = torch.addmm(out_b, h, out_t, out=wb["o"][:n]).float()  # (n, 4)
-            self._write_outputs(o, s, e, x_metric, center, body, sdf, albedo, h, colour_in)
+            self._write_outputs(o, s, e, x_metric, center, body, sdf, albedo)
         return sdf, albedo
 
     def _bf16_layers(self) -> tuple:

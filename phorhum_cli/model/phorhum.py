@@ -30,8 +30,6 @@ class Encoding:
     """(B, illum_dim) illumination code l."""
     body: list | None = None
     """Per image, the fitted body as a :class:`phorhum_cli.body.field.BodySDF` (prior ``body``)."""
-    image: torch.Tensor | None = None
-    """(B, 3, H, W) the input image, which the colour head reads at pi(x) (``albedo_rgb`` only)."""
 
 
 class Phorhum(nn.Module):
@@ -52,8 +50,7 @@ class Phorhum(nn.Module):
     def encode(self, image: torch.Tensor) -> Encoding:
         """image (B, 3, H, W) float in [0, 1] -> Encoding. H = W = cfg.image_size."""
         feats, bottleneck = self.unet(image)
-        return Encoding(feats.contiguous(memory_format=torch.channels_last), self.illum(bottleneck),
-                        image=image if self.cfg.albedo_rgb else None)
+        return Encoding(feats.contiguous(memory_format=torch.channels_last), self.illum(bottleneck))
 
     def sample_features(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
         """Pixel access b(G(I), pi(x)): points (B, N, 3) -> features (B, N, C).
@@ -65,21 +62,19 @@ class Phorhum(nn.Module):
         return sample_map(enc.features, uv, self.cfg.feature_interp, self.training and torch.is_grad_enabled())  # (B, N, C)
 
     # ------------------------------------------------------------------------------ fields
-    def query(self, enc: Encoding, points: torch.Tensor, sdf_only: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """points (B, N, 3) -> (sdf (B, N), albedo (B, N, 3)); ``sdf_only``: the albedo is not
-        wanted (the colour head is skipped, see ImplicitField.forward)."""
+    def query(self, enc: Encoding, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """points (B, N, 3) -> (sdf (B, N), albedo (B, N, 3))."""
         B, N, _ = points.shape
         if N > QUERY_CHUNK and not torch.is_grad_enabled():
             # Inference: chunks, so the features and body queries of a 64^3 batch never
             # allocate (and fault in) hundreds of MB at once; the field reuses its buffers.
             sdf, albedo = points.new_empty(B, N), points.new_empty(B, N, 3)
             for s in range(0, N, QUERY_CHUNK):
-                sdf[:, s:s + QUERY_CHUNK], albedo[:, s:s + QUERY_CHUNK] = self._query(enc, points[:, s:s + QUERY_CHUNK],
-                                                                                   sdf_only)
+                sdf[:, s:s + QUERY_CHUNK], albedo[:, s:s + QUERY_CHUNK] = self._query(enc, points[:, s:s + QUERY_CHUNK])
             return sdf, albedo
-        return self._query(enc, points, sdf_only)
+        return self._query(enc, points)
 
-    def _query(self, enc: Encoding, points: torch.Tensor, sdf_only: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    def _query(self, enc: Encoding, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         B, N, _ = points.shape
         z = self.sample_features(enc, points).reshape(B * N, -1)  # (BN, C)
         x = points.reshape(B * N, 3)
@@ -91,21 +86,12 @@ class Phorhum(nn.Module):
                 raise ConfigError("this network reconstructs around a fitted body (prior 'body'): "
                                   "give it one (phorhum reconstruct fits it; Encoding.body)")
             body = torch.cat([enc.body[b].features(points[b]) for b in range(B)])  # (BN, 7)
-        colour_in = None
-        if self.cfg.albedo_rgb and not sdf_only:
-            if enc.image is None:
-                from ..errors import ConfigError
-
-                raise ConfigError("this network's colour head reads the input image: encode it with Phorhum.encode")
-            rgb = sample_map(enc.image, camera.project(points), "bilinear")  # (B, N, 3)
-            code = enc.code[:, None, :].expand(B, N, enc.code.shape[-1])
-            colour_in = torch.cat([rgb, code.to(rgb.dtype)], dim=-1).reshape(B * N, -1)  # (BN, 3 + L)
-        sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center, body, colour_in, sdf_only)
+        sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center, body)
         return sdf.view(B, N), albedo.view(B, N, 3)
 
     def query_sdf(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
         """points (B, N, 3) -> sdf (B, N)."""
-        return self.query(enc, points, sdf_only=True)[0]
+        return self.query(enc, points)[0]
 
     def query_with_normals(self, enc: Encoding, points: torch.Tensor, create_graph: bool = False
                            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -164,9 +150,6 @@ def grow_from(model: Phorhum, state: dict[str, torch.Tensor]) -> list[str]:
     grown = []
     with torch.no_grad():
         for k, v in own.items():
-            if k not in state and k.startswith("field.colour.") and model.cfg.albedo_rgb:
-                grown.append(f"{k} (new colour head)")  # keeps its init: the last layer is zero
-                continue
             if k not in state:
                 raise ConfigError(f"--init: the checkpoint has no tensor {k!r}; it is not a smaller twin of this network")
             w = state[k].to(v.dtype)
@@ -179,7 +162,7 @@ def grow_from(model: Phorhum, state: dict[str, torch.Tensor]) -> list[str]:
             else:
                 raise ConfigError(f"--init: tensor {k!r} has shape {tuple(w.shape)} in the checkpoint but "
                                   f"{tuple(v.shape)} here; only f's input may grow")
-        if any(not g.endswith("(new colour head)") for g in grown) and model.cfg.prior == "body":
+        if grown and model.cfg.prior == "body":
             # The old SDF output was a residual to another prior: start the new one at zero
             # (the field is then exactly the body's SDF), keep the albedo head and every
             # hidden layer, which hold what the old network learnt from images.

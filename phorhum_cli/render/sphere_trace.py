@@ -52,8 +52,7 @@ class RaySdf:
 
     def __call__(self, points: torch.Tensor, ray: torch.Tensor) -> torch.Tensor:
         m = self.model
-        sdf, _ = m.field(self.z[ray], camera.normalise_points(points), points, m.center, self._body(points, ray),
-                         sdf_only=True)
+        sdf, _ = m.field(self.z[ray], camera.normalise_points(points), points, m.center, self._body(points, ray))
         return sdf
 
 

@@ -34,8 +34,9 @@ class TrainConfig:
     seed: int = 0
     """Seed of the initial weights, the data order, and every per-example random draw."""
     train_only: str = ""
-    """Comma-separated parameter-name prefixes that train (e.g. ``field.colour``: the colour
-    head alone, every other weight frozen as loaded); empty: everything trains."""
+    """Comma-separated parameter-name prefixes that train (e.g. ``shading,illum``: the shading
+    network and the light encoder alone, every other weight, the geometry included, frozen as
+    loaded); empty: everything trains."""
 
     normalise_depth: bool = True
     """Scale each example's 3D samples about the camera centre so its subject stands at

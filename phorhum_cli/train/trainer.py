@@ -147,8 +147,7 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
             same_but_prior = dataclasses.replace(model.cfg, name=model_cfg.name, prior=model_cfg.prior,
                                                  body_pe_freqs=model_cfg.body_pe_freqs,
                                                  body_residual=model_cfg.body_residual,
-                                                 body_carve=model_cfg.body_carve,
-                                                 albedo_rgb=model_cfg.albedo_rgb) == model_cfg
+                                                 body_carve=model_cfg.body_carve) == model_cfg
             if not same_but_prior:
                 raise ConfigError(f"--init {init} has model preset {model.cfg.name!r}, the run uses "
                                   f"{model_cfg.name!r}; pass a matching --config")
@@ -168,7 +167,7 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
         n_train = sum(p.numel() for p in model.parameters() if p.requires_grad)
         if n_train == 0:
             raise ConfigError(f"train_only {cfg.train_only!r} matches no parameter of {model_cfg.name!r}; "
-                              "give parameter-name prefixes such as field.colour")
+                              "give parameter-name prefixes such as shading,illum")
         if dist_info.main:
             log.info("train_only %s: %d of %d parameters train", cfg.train_only, n_train, sum(p.numel() for p in model.parameters()))
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)

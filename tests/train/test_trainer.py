@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import csv
-import dataclasses
 import logging
 import shutil
 
@@ -116,21 +115,19 @@ def test_corrupt_examples_are_skipped(sphere_data, tmp_path, caplog):
     assert int(rows[0]["skipped"]) >= 2
 
 
-def test_train_only_the_colour_head(sphere_data, tmp_path):
-    """--set train_only=field.colour: the head learns the spheres' colours from the pixel while
-    every other weight (the geometry included) stays exactly as initialised."""
-    mcfg = dataclasses.replace(ModelConfig.tiny(), albedo_rgb=16)
-    cfg = TrainConfig.tiny().replace(steps=100, checkpoint_every=100, train_only="field.colour")
+
+def test_train_only_freezes_everything_else(sphere_data, tmp_path):
+    """--set train_only=shading,illum: the shading network and light encoder learn (L_s falls)
+    while every other weight (the geometry included) stays exactly as initialised."""
+    cfg = TrainConfig.tiny().replace(steps=40, checkpoint_every=40, train_only="shading,illum")
     torch.manual_seed(cfg.seed)
-    start = build_model(mcfg)
-    before = _probe(start, sphere_data, cfg)
-    train(sphere_data, tmp_path / "run", mcfg, cfg)
+    start = build_model(ModelConfig.tiny())
+    rows = []
+    train(sphere_data, tmp_path / "run", ModelConfig.tiny(), cfg, progress=lambda d, t, r: rows.append(r))
     trained = load_model(tmp_path / "run" / "last.safetensors")
-    after = _probe(trained, sphere_data, cfg)
     s0, s1 = start.state_dict(), trained.state_dict()
     changed = [k for k in s0 if not torch.equal(s0[k], s1[k])]
-    assert changed and all(k.startswith("field.colour.") for k in changed), changed
-    assert after["surf"] == before["surf"] and after["acc_near"] == before["acc_near"]
-    assert after["albedo"] < before["albedo"] - 0.015, (before, after)  # 0.182 -> 0.159 when written
+    assert changed and all(k.startswith(("shading.", "illum.")) for k in changed), changed
+    assert np.mean([r["s"] for r in rows[-5:]]) < np.mean([r["s"] for r in rows[:5]]) / 3
     with pytest.raises(ConfigError, match="matches no parameter"):
-        train(sphere_data, tmp_path / "none", mcfg, cfg.replace(train_only="nothing.here"))
+        train(sphere_data, tmp_path / "none", ModelConfig.tiny(), cfg.replace(train_only="nothing.here"))
