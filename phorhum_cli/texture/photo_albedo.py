@@ -30,7 +30,9 @@ Per query point x (camera frame):
 * **network albedo, colour-matched**: the network's albedo times a per-region gain, the
   neighbourhood mean (in log space, over the ``match_neighbours`` nearest confidently seen
   vertices) of de-lit / network. A region is thus the nearby seen surface: the back of a dark
-  suit takes the correction measured on its front, so it stays dark all round;
+  suit takes the correction measured on its front, so it stays dark all round; where the photo
+  sees nothing, the hue is that region's de-lit hue too (``unseen_hue``: the network's own
+  luminance kept), so the network's colour blotches do not show behind;
 * **result** ``w · de-lit + (1 − w) · matched network``: the blend hides the seam at the
   silhouette, and the unseen side is the matched network albedo.
 
@@ -94,6 +96,17 @@ class PhotoAlbedoConfig:
     interpolated to the rest from the 4 nearest (0: at every vertex). A 256-neighbour mean is
     smooth: on the README photo's 46k-vertex mesh the vertex albedo moves by 0.39 / 4.2 / 15
     levels of 255 (mean / 99th percentile / max) and the gains take 1.5 s instead of 5.1 s."""
+    unseen_hue: float = 1.0
+    """Share (0..1) of the matched network albedo's hue that is replaced by the hue of the
+    de-lit photo over the same ``match_neighbours`` nearest confidently seen vertices (their
+    weighted colour sum over its luminance), keeping the network's luminance, scaled by 1 - w
+    (none where the photo itself takes over): the unseen side takes its garment's hue from
+    where the photo sees it. On ``examples/pifu_ryota.png`` the grey hoodie's back lost the
+    network's cyan and brown blotches, and the greyscale ``skimage_camera.png`` came out grey
+    all round instead of blue-brown behind (README "Photo albedo"). Generated test split
+    (benchmarks/albedo.py --stride 5, cached reconstructions): front (seen) 17.47 -> 17.44 dB,
+    back 9.65 -> 9.64, front union 13.52 -> 13.51 (0.5: 17.47 / 9.66 / 13.52): noise there,
+    where most garments are one colour all round and the back's score is the silhouette's."""
     ceiling_percentile: float = 99.0
     """Albedo cannot exceed 1, so I / s above 1 over a region means the estimated shading is too
     dark: it is scaled up until this percentile of the regional (``match_neighbours`` seen
@@ -316,8 +329,8 @@ class PhotoAlbedo:
             self.shading = self.shading * self.flatten[:, None]
             delit, w, clipped = self._seen(self.vertices)
         self.vertex_weight = w
-        self.gain = self._gains(delit, np.where(clipped, 0.0, w))
-        self._vertex_albedo = self._blend(delit, w, clipped, self.network_albedo * self.gain)
+        self.gain, self.hue = self._gains(delit, np.where(clipped, 0.0, w))
+        self._vertex_albedo = self._blend(delit, w, clipped, self._matched(self.network_albedo, self.gain, self.hue, w))
 
     # -- image-space weight: reconstructed silhouette and matte -------------------------------
     def _weight_map(self, matte) -> np.ndarray:
@@ -508,9 +521,21 @@ class PhotoAlbedo:
             scale *= max(1.0, float(np.percentile(regional / scale, cfg.ceiling_percentile)))
         return scale
 
-    def _gains(self, delit: np.ndarray, w: np.ndarray) -> np.ndarray:
+    def _matched(self, net: np.ndarray, gain: np.ndarray, hue: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """The network albedo (N, 3) colour-matched: times its gain, its hue moved toward the
+        seen neighbours' ``hue`` (luminance kept) by ``unseen_hue`` x (1 - w), w (N,) the photo's
+        weight there: fully where the photo sees nothing, not where it takes over anyway."""
+        m = net * gain
+        s = self.cfg.unseen_hue * (1.0 - np.clip(w, 0.0, 1.0))[:, None]
+        if self.cfg.unseen_hue > 0:
+            m = (1.0 - s) * m + s * (m @ LUMA)[:, None] * hue
+        return m
+
+    def _gains(self, delit: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per vertex colour gain (V, 3): the weighted log-mean of de-lit / network over the
-        nearest confidently seen vertices (1 where nothing is seen)."""
+        nearest confidently seen vertices (1 where nothing is seen); and their hue (V, 3): the
+        weighted sum of de-lit colour over that of its luminance (luminance 1; grey where
+        nothing is seen)."""
         from scipy.spatial import cKDTree
 
         cfg = self.cfg
@@ -518,7 +543,7 @@ class PhotoAlbedo:
         V = len(self.vertices)
         if len(conf) == 0:
             log.warning("photo albedo: no surface is confidently seen; the network albedo is used as is")
-            return np.ones((V, 3), np.float32)
+            return np.ones((V, 3), np.float32), np.ones((V, 3), np.float32)
         eps = 0.02
         rho = np.log(delit[conf] + eps) - np.log(self.network_albedo[conf] + eps)  # (C, 3)
         k = min(cfg.match_neighbours, len(conf))
@@ -526,19 +551,25 @@ class PhotoAlbedo:
         stride = max(1, V // cfg.gain_anchors) if cfg.gain_anchors else 1
         anchors = self.vertices[::stride]
         g = np.empty((len(anchors), 3), np.float32)
+        hue = np.empty((len(anchors), 3), np.float32)
+        col = delit[conf]
         step = max(1, 2_000_000 // k)  # bounded memory: (step, k) neighbours at a time
         for i in range(0, len(anchors), step):
             _, nb = tree.query(anchors[i:i + step], k=k, workers=-1)
             nb = nb.reshape(-1, k)  # (n, k)
             wt = wc[nb]  # (n, k)
             g[i:i + step] = np.einsum("vk,vkc->vc", wt, rho[nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
-        if stride > 1:  # log-gains of the 4 nearest anchors, inverse-distance weighted
+            csum = np.einsum("vk,vkc->vc", wt, col[nb])  # ratio of sums: steady for dark colours too
+            hue[i:i + step] = csum / np.maximum(csum @ LUMA, 1e-4)[:, None]
+        if stride > 1:  # log-gains and hues of the 4 nearest anchors, inverse-distance weighted
             dist, nb = cKDTree(anchors).query(self.vertices, k=min(4, len(anchors)), workers=-1)
             dist, nb = dist.reshape(V, -1), nb.reshape(V, -1)
             iw = 1.0 / np.maximum(dist, 1e-5)
-            g = np.einsum("vk,vkc->vc", iw / iw.sum(1, keepdims=True), g[nb]).astype(np.float32)
+            iw /= iw.sum(1, keepdims=True)
+            g = np.einsum("vk,vkc->vc", iw, g[nb]).astype(np.float32)
+            hue = np.einsum("vk,vkc->vc", iw, hue[nb]).astype(np.float32)
         lim = np.log(cfg.gain_limit)
-        return np.exp(np.clip(g, -lim, lim)).astype(np.float32)
+        return np.exp(np.clip(g, -lim, lim)).astype(np.float32), hue
 
     @staticmethod
     def _blend(delit: np.ndarray, w: np.ndarray, clipped: np.ndarray, matched: np.ndarray) -> np.ndarray:
@@ -564,10 +595,11 @@ class PhotoAlbedo:
         iw = 1.0 / np.maximum(dist, 1e-5)
         iw /= iw.sum(1, keepdims=True)  # (N, k)
         gain = np.einsum("nk,nkc->nc", iw, self.gain[nb])
+        hue = np.einsum("nk,nkc->nc", iw, self.hue[nb])
         net = (np.einsum("nk,nkc->nc", iw, self.network_albedo[nb]) if network_albedo is None
                else np.clip(np.asarray(network_albedo, np.float32), 0.0, 1.0))
         delit, w, clipped = self._seen(p)
-        return self._blend(delit, w, clipped, net * gain), w
+        return self._blend(delit, w, clipped, self._matched(net, gain, hue, w)), w
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.query(points)[0]

@@ -109,6 +109,26 @@ def test_sphere_front_is_de_lit_and_a_dark_suit_stays_dark_behind():
     assert (pa.vertex_weight[back] == 0).all()
 
 
+def test_unseen_side_takes_the_seen_hue_and_keeps_the_network_luminance():
+    """A grey (0.4) sphere whose network albedo is grey in front but blue-green blotches behind:
+    with unseen_hue 1 the back comes out grey (the photo's hue) at the matched network's own
+    luminance; with 0 it keeps the network's hue."""
+    photo, cov = render_photo(lambda p: np.full((len(p), 3), 0.4))
+    v, f, n = sphere()
+    back = v[:, 2] > CENTRE[2] + 0.3
+    net = np.full((len(v), 3), 0.4, np.float32)
+    blotch = 1.0 + 0.3 * np.sin(10.0 * v[back, 0])[:, None]
+    net[back] = (np.array([0.3, 0.45, 0.5]) * blotch).astype(np.float32)
+    luma = np.asarray(SH.LUMA, np.float32)
+    kept = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(unseen_hue=0.0)).vertex_albedo()
+    grey = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(unseen_hue=1.0)).vertex_albedo()
+    assert (kept[back, 2] - kept[back, 0]).min() > 0.1  # blue-green, as the network has it
+    spread = grey[back].max(1) - grey[back].min(1)
+    assert spread.max() < 0.01, spread.max()
+    assert np.abs(grey[back] @ luma - kept[back] @ luma).max() < 2e-3
+    assert (grey[back] @ luma).std() > 0.02  # the network's luminance variation is kept
+
+
 def test_network_colour_trust_moves_a_wrongly_coloured_light_toward_the_network():
     """A sphere of albedo 0.4 photographed under the test light, estimated light too blue
     (shading x (0.8, 1.0, 1.25)), network albedo right in colour: trusted 0 the de-lit front is
