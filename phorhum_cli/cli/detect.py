@@ -22,6 +22,7 @@ def detect(
                                      "pixels of the photo."),
     min_visible: float = typer.Option(0.5, "--min-visible", help="With --all: skip people with less than this "
                                       "share of their body inside the photo (cut by the border)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace crops already in the output directory."),
 ) -> None:
     """Detect people and write square crops framed like phorhum's training images (+ JSON box/transform).
 
@@ -48,8 +49,15 @@ def detect(
     else:
         results = crop_people(img, name=str(image), all_people=False, size=size, margin=margin, matte=matte)
     out = check_writable_dir(out)
-    for i, r in enumerate(results):
-        stem = f"{image.stem}_crop" if not all_people else f"{image.stem}_person{i}"
+    stems = [f"{image.stem}_crop" if not all_people else f"{image.stem}_person{i}" for i in range(len(results))]
+    if not overwrite:
+        from phorhum_cli.detect.crop import crop_files
+        from phorhum_cli.errors import OutputError
+
+        there = [p for s in stems for p in crop_files(out, s) if p.exists()]
+        if there:
+            raise OutputError(f"{there[0]} already exists; pass --overwrite or choose another -o")
+    for i, (r, stem) in enumerate(zip(results, stems)):
         paths = save_crop(r, out, stem)
         x0, y0, x1, y1 = r.box
         console.print(f"person {i}: box ({x0:.0f}, {y0:.0f}, {x1:.0f}, {y1:.0f})"

@@ -15,6 +15,7 @@ def light(
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network (default: the shipped weights)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     light_from: str = typer.Option("auto", "--light-from", help=LIGHT_FROM_HELP),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing light file."),
 ) -> None:
     """Write the 16-d illumination code l the encoder reads from IMAGE, and its SH9 fit.
 
@@ -28,6 +29,10 @@ def light(
     from .common import console
 
     check_light_from(light_from)
+    if out.exists() and not overwrite:
+        from phorhum_cli.errors import OutputError
+
+        raise OutputError(f"{out} already exists; pass --overwrite or choose another -o")
     img = load_image(image)
     dev = resolve_device(device)
     model = load_model(checkpoint, dev)

@@ -267,6 +267,12 @@ def _check_image(image_rgb: np.ndarray, name: str) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
+def crop_files(out_dir: Path, stem: str) -> list[Path]:
+    """The files :func:`save_crop` may write for ``stem`` in ``out_dir``."""
+    out_dir = Path(out_dir)
+    return [out_dir / f"{stem}.png", out_dir / f"{stem}.json", out_dir / f"{stem}_mask.png"]
+
+
 def save_crop(result: CropResult, out_dir: Path, stem: str) -> dict[str, Path]:
     """Write ``stem.png`` (crop), ``stem.json`` (box + transform) and ``stem_mask.png``."""
     import json

@@ -143,6 +143,14 @@ def test_detect_cli_writes_crop_and_json(tmp_path):
     from PIL import Image
     crop = np.asarray(Image.open(tmp_path / "pifu_ryota_crop.png"))
     assert crop.shape == (512, 512, 3) and (crop[:8, :8] == 255).all()  # matte: white background
+    # the crops are there now: a second run refuses (OutputError, nothing rewritten) unless asked
+    stamp = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
+    r = CliRunner().invoke(app, ["detect", str(_photo("pifu_ryota.png")), "-o", str(tmp_path)])
+    # (CliRunner sees the typed error; phorhum's entry point turns it into one line and exit 2)
+    assert type(r.exception).__name__ == "OutputError" and "pifu_ryota_crop.png already exists; pass --overwrite" in str(r.exception), r.output
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()} == stamp
+    r = CliRunner().invoke(app, ["detect", str(_photo("pifu_ryota.png")), "-o", str(tmp_path), "--overwrite"])
+    assert r.exit_code == 0, r.output
 
 
 def test_detect_cli_no_person_exit_2(tmp_path):

@@ -138,6 +138,16 @@ def test_light_cli_writes_sh9(tmp_path, tiny_checkpoint):
     code = load_light(out, 16)
     again, err = fit_sh9(load_model(tiny_checkpoint), code, n_dirs=10000)
     assert np.abs(again - sh9).max() < 1e-9 and abs(err - rec["sh9_rel_error"]) < 1e-9
+    # the file is there now: a second run refuses (OutputError, the file untouched) unless asked
+    before = out.read_bytes()
+    r = CliRunner().invoke(app, ["light", str(img), "-o", str(out), "--checkpoint", str(tiny_checkpoint),
+                                 "--device", "cpu", "--light-from", "person"])
+    # (CliRunner sees the typed error; phorhum's entry point turns it into one line and exit 2)
+    assert type(r.exception).__name__ == "OutputError" and "already exists; pass --overwrite" in str(r.exception), r.output
+    assert out.read_bytes() == before
+    r = CliRunner().invoke(app, ["light", str(img), "-o", str(out), "--checkpoint", str(tiny_checkpoint),
+                                 "--device", "cpu", "--overwrite"])
+    assert r.exit_code == 0, r.output
 
 
 def test_reconstruct_light_json_carries_sh9(tmp_path, tiny_checkpoint, person_image):
