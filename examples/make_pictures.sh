@@ -13,7 +13,7 @@ mkdir -p "$OUT"
 $PH detect examples/pifu_ryota.png -o "$OUT/detect" --overwrite
 $PH detect examples/skimage_astronaut.png -o "$OUT/detect" --matte --overwrite
 $PH reconstruct examples/pifu_ryota.png -o "$OUT/results" -r "$RES" $CKR --texture --texture-size 1024 --overwrite
-$PH bake "$OUT/results/pifu_ryota" --size 1024 $CK
+$PH bake "$OUT/results/pifu_ryota" --size 1024 $CK --overwrite
 $PH light examples/opencv_building.jpg -o "$OUT/building_light.json" $CK --overwrite
 $PH relight "$OUT/results/pifu_ryota" --from examples/skimage_rocket.jpg -o "$OUT/relit_rocket" $CK --overwrite
 $PH relight "$OUT/results/pifu_ryota" --light "$OUT/building_light.json" -o "$OUT/relit_building" $CK --overwrite

@@ -17,6 +17,7 @@ def bake(
     max_faces: int = typer.Option(MAX_FACES, "--max-faces", help="Decimate meshes above this many faces before unwrapping (xatlas's time grows faster than the face count)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     albedo: Optional[str] = typer.Option(None, "--albedo", help="photo (de-lit photo on the seen side) or network (the albedo field alone); default: what the reconstruction chose (result.json)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace textured meshes already there (an earlier bake, or reconstruct --texture)."),
 ) -> None:
     """Unwrap the mesh (xatlas), query the albedo field per texel and write textured meshes."""
     import shutil
@@ -36,6 +37,17 @@ def bake(
     t = time.perf_counter()
     if not source.exists():
         raise MeshError(f"{source}: no such file or directory; pass a result directory or a mesh file")
+    if not overwrite:
+        from phorhum_cli.errors import OutputError
+        from phorhum_cli.texture.bake import textured_files
+
+        in_place = source.is_dir() and (out is None or Path(out).resolve() == source.resolve())
+        if in_place or not source.is_dir():
+            where = source if in_place else (out or source.parent)
+            stem = "mesh_textured" if in_place else f"{source.stem}_textured"
+            there = [p for p in textured_files(where, stem) if p.exists()]
+            if there:
+                raise OutputError(f"{there[0]} already exists; pass --overwrite to bake again, or choose another -o")
     with progress_callback() as cb:
         if source.is_dir():
             dev = resolve_device(device)

@@ -146,6 +146,12 @@ def to_textured_trimesh(baked: BakedMesh, texture: np.ndarray | None = None, tra
                            process=False)
 
 
+def textured_files(out_dir: Path, stem: str = "mesh_textured") -> list[Path]:
+    """The files :func:`write_textured` writes for ``stem`` in ``out_dir``."""
+    out_dir = Path(out_dir)
+    return [out_dir / f"{stem}{ext}" for ext in (".glb", ".obj", ".mtl", ".png", "_atlas.npz")]
+
+
 def write_textured(baked: BakedMesh, out_dir: Path, stem: str = "mesh_textured",
                    texture: np.ndarray | None = None, transform=None) -> dict[str, Path]:
     """Write ``stem.glb`` and ``stem.obj`` + ``stem.mtl`` + ``stem.png`` (+ ``stem_atlas.npz``).

@@ -139,6 +139,19 @@ def test_bake_cli(tmp_path):
     r = CliRunner().invoke(app, ["bake", str(d), "--size", "128", "--device", "cpu"])
     assert r.exit_code == 0, r.output
     assert (d / "mesh_textured.glb").exists() and (d / "mesh_textured.png").exists()
+    # baked already: a second bake refuses and leaves the atlas alone unless asked
+    stamp = (d / "mesh_textured.png").stat().st_mtime_ns
+    r = CliRunner().invoke(app, ["bake", str(d), "--size", "128", "--device", "cpu"])
+    assert type(r.exception).__name__ == "OutputError" and "mesh_textured.glb already exists" in str(r.exception)
+    assert (d / "mesh_textured.png").stat().st_mtime_ns == stamp
+    r = CliRunner().invoke(app, ["bake", str(d), "--size", "128", "--device", "cpu", "--overwrite"])
+    assert r.exit_code == 0, r.output
+    # a mesh file: its <stem>_textured files beside it are not replaced either
+    glb = d / "mesh_albedo.glb"
+    r = CliRunner().invoke(app, ["bake", str(glb), "--size", "64"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(app, ["bake", str(glb), "--size", "64"])
+    assert type(r.exception).__name__ == "OutputError" and "mesh_albedo_textured.glb already exists" in str(r.exception)
 
 
 def test_bake_bad_inputs_are_mesh_errors(tmp_path):
