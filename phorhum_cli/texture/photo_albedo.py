@@ -74,7 +74,8 @@ class PhotoAlbedoConfig:
     """Metres: a point is seen when the camera ray's first hit lies within this of it (bake's
     texel points lie on a decimated copy of the mesh)."""
     shading_floor: float = 0.08
-    """Shading below this is raised to it before dividing: deep shadow holds no albedo."""
+    """Shading below this is raised to it before dividing: deep shadow holds no albedo (0.05:
+    the same scores on the 20 test examples, 2026-12-21)."""
     cos_lo: float = 0.25
     """View-angle cosine (n · towards camera) at and below which the photo gets no weight."""
     cos_hi: float = 0.6
@@ -119,7 +120,8 @@ class PhotoAlbedoConfig:
     9.59. Those renders are lit exactly as 9 SH coefficients model it; a photo's light is not,
     so the fit is robust (Cauchy-weighted) and the correction bounded."""
     light_refit_limit: float = 2.0
-    """The refit may scale the shading by at most this factor up or down at any vertex."""
+    """The refit may scale the shading by at most this factor up or down at any vertex (3.0:
+    the same scores on the 20 test examples, 2026-12-21)."""
     light_refit_min_vertices: int = 200
     """Fewer confidently seen vertices than this: no refit (too little of the light is seen)."""
     light_refit_rounds: int = 3
@@ -129,7 +131,8 @@ class PhotoAlbedoConfig:
     fit's total weight; 0: none)."""
     light_refit_order: int = 9
     """SH coefficients refitted: 9 (bands 0-2) or 4 (bands 0-1: the light's mean and main
-    direction; band 2 stays the network's)."""
+    direction; band 2 stays the network's). 4: front 17.30 dB against 9's 17.44 on the 20 test
+    examples (2026-12-21)."""
 
     network_colour_trust: float = 0.0
     """Share (0..1, in log space) of the per-channel gap between the de-lit photo and the network's
