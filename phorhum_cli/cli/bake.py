@@ -37,17 +37,14 @@ def bake(
     t = time.perf_counter()
     if not source.exists():
         raise MeshError(f"{source}: no such file or directory; pass a result directory or a mesh file")
-    if not overwrite:
-        from phorhum_cli.errors import OutputError
+    in_place = source.is_dir() and (out is None or Path(out).resolve() == source.resolve())
+    if not overwrite and (in_place or not source.is_dir()):  # (a copy to another -o checks its target below)
+        from phorhum_cli.io.images import refuse_existing
         from phorhum_cli.texture.bake import textured_files
 
-        in_place = source.is_dir() and (out is None or Path(out).resolve() == source.resolve())
-        if in_place or not source.is_dir():
-            where = source if in_place else (out or source.parent)
-            stem = "mesh_textured" if in_place else f"{source.stem}_textured"
-            there = [p for p in textured_files(where, stem) if p.exists()]
-            if there:
-                raise OutputError(f"{there[0]} already exists; pass --overwrite to bake again, or choose another -o")
+        stem = "mesh_textured" if in_place else f"{source.stem}_textured"
+        refuse_existing(textured_files(source if in_place else (out or source.parent), stem),
+                        "pass --overwrite to bake again, or choose another -o")
     with progress_callback() as cb:
         if source.is_dir():
             dev = resolve_device(device)

@@ -52,11 +52,9 @@ def detect(
     stems = [f"{image.stem}_crop" if not all_people else f"{image.stem}_person{i}" for i in range(len(results))]
     if not overwrite:
         from phorhum_cli.detect.crop import crop_files
-        from phorhum_cli.errors import OutputError
+        from phorhum_cli.io.images import refuse_existing
 
-        there = [p for s in stems for p in crop_files(out, s) if p.exists()]
-        if there:
-            raise OutputError(f"{there[0]} already exists; pass --overwrite or choose another -o")
+        refuse_existing(p for s in stems for p in crop_files(out, s))
     for i, (r, stem) in enumerate(zip(results, stems)):
         paths = save_crop(r, out, stem)
         x0, y0, x1, y1 = r.box

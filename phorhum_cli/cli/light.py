@@ -29,10 +29,10 @@ def light(
     from .common import console
 
     check_light_from(light_from)
-    if out.exists() and not overwrite:
-        from phorhum_cli.errors import OutputError
+    if not overwrite:
+        from phorhum_cli.io.images import refuse_existing
 
-        raise OutputError(f"{out} already exists; pass --overwrite or choose another -o")
+        refuse_existing([out])
     img = load_image(image)
     dev = resolve_device(device)
     model = load_model(checkpoint, dev)

@@ -77,6 +77,13 @@ def square_resize(image: np.ndarray, size: int) -> np.ndarray:
     return cv2.resize(canvas, (size, size), interpolation=interp)
 
 
+def refuse_existing(paths, hint: str = "pass --overwrite or choose another -o") -> None:
+    """OutputError naming the first of ``paths`` that exists (nothing is replaced unasked)."""
+    there = [Path(p) for p in paths if Path(p).exists()]
+    if there:
+        raise OutputError(f"{there[0]} already exists; {hint}")
+
+
 def check_writable_dir(path: str | Path) -> Path:
     """Create ``path`` if needed and check it can be written; raise OutputError otherwise."""
     path = Path(path)

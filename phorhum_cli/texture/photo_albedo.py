@@ -529,8 +529,8 @@ class PhotoAlbedo:
         seen neighbours' ``hue`` (luminance kept) by ``unseen_hue`` x (1 - w), w (N,) the photo's
         weight there: fully where the photo sees nothing, not where it takes over anyway."""
         m = net * gain
-        s = self.cfg.unseen_hue * (1.0 - np.clip(w, 0.0, 1.0))[:, None]
         if self.cfg.unseen_hue > 0:
+            s = self.cfg.unseen_hue * (1.0 - np.clip(w, 0.0, 1.0))[:, None]
             m = (1.0 - s) * m + s * (m @ LUMA)[:, None] * hue
         return m
 
