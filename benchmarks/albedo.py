@@ -21,6 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from phorhum_cli.body.params import body_of_example  # noqa: E402
 from phorhum_cli.eval.albedo import albedo_sheet, reconstruct_example, score_albedo  # noqa: E402
 from phorhum_cli.eval.runner import list_examples, load_example  # noqa: E402
 from phorhum_cli.io.images import save_png  # noqa: E402
@@ -85,7 +86,10 @@ def main() -> None:
         t = time.perf_counter()
         with np.load(f) as z:
             sh9 = z["sh9"] if "sh9" in z.files else None
-        row, pics = score_albedo(rec, ex, cfg, true_sh9=sh9)
+        # the facing that tells the back of the head from the face: the true body's (the fitter
+        # finds the facing of all 60 fit-set people; the cached reconstructions keep no fit)
+        forward = body_of_example(ex.meta).forward if "body" in ex.meta or "pose" in ex.meta else None
+        row, pics = score_albedo(rec, ex, cfg, true_sh9=sh9, forward=forward)
         row["score_s"] = time.perf_counter() - t
         row["reconstruct_s"] = t_rec
         rows.append(row)

@@ -442,7 +442,8 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     from .texture.photo_albedo import attach_photo_albedo
 
     photo_parts = attach_photo_albedo(rec, image, None if crop_info is None else crop_info["transform"],
-                                      None if crop_info is None else crop_mask, albedo)
+                                      None if crop_info is None else crop_mask, albedo,
+                                      forward=None if body_fit is None else body_fit.fit.params.forward)
 
     with staged_dir(target) as tmp:
         files = {}

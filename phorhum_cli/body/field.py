@@ -81,6 +81,9 @@ class BodySDF:
     body count as outside at distance ``max_dist`` (no body part is thicker than 2 x 0.3 m; with
     the network's residual bounded by ModelConfig.body_residual < max_dist, they stay outside)."""
 
+    forward: np.ndarray | None = None
+    """(3,) the way the body faces in the camera frame, when made from its parameters (body_sdf)."""
+
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, canonical: np.ndarray, max_dist: float = 0.3) -> None:
         k = _kernel()
         wp = k["wp"]
@@ -182,7 +185,9 @@ def body_sdf(body, params, depth_normalise: bool = True) -> BodySDF:
         z = float(np.asarray(params.translation)[2])
         if z > 0.5:
             v = v * (camera.SUBJECT_DISTANCE / z)
-    return BodySDF(v, body.faces, canonical_coordinates(body))
+    out = BodySDF(v, body.faces, canonical_coordinates(body))
+    out.forward = np.asarray(params.forward, np.float64)
+    return out
 
 
 def prepare(device: str | torch.device = "cpu") -> None:

@@ -28,6 +28,9 @@ FRAME_NOTE = ("x_cam = rotation @ x_anny + translation; camera frame of phorhum_
               "face toward -Y; bone_rotvecs in Anny's local-ref convention (world-aligned axes about each "
               "bone's head)")
 
+ANNY_FORWARD = np.array([0.0, -1.0, 0.0])
+"""The way an Anny body faces, in its own frame (FRAME_NOTE)."""
+
 
 @dataclass
 class BodyParams:
@@ -41,6 +44,11 @@ class BodyParams:
     """(3, 3) rotation from the Anny body frame to the camera frame."""
     translation: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 2.8]))
     """(3,) metres."""
+
+    @property
+    def forward(self) -> np.ndarray:
+        """(3,) unit: the way the body faces, in the camera frame."""
+        return np.asarray(self.rotation, np.float64) @ ANNY_FORWARD
 
     def to_json(self) -> dict:
         return {"format": BODY_FORMAT,

@@ -45,8 +45,12 @@ def reconstruct_example(model, ex, resolution: int = 256, body: str = "fit", dev
     return run(model, net_in, MeshConfig(resolution=resolution), device, **kw)
 
 
-def score_albedo(rec, ex, cfg=None, true_sh9: np.ndarray | None = None) -> tuple[dict, dict]:
+def score_albedo(rec, ex, cfg=None, true_sh9: np.ndarray | None = None,
+                 forward: np.ndarray | None = None) -> tuple[dict, dict]:
     """Score both albedo sources of the reconstruction ``rec`` of ``ex`` (runner.Example).
+
+    ``forward`` (3,): the person's facing for the photo albedo's back-of-head rule (what the body
+    fit gives ``reconstruct``; None: the rule is off).
 
     ``true_sh9`` (9, 3): the example's true light; adds two diagnostic rows of the front score:
     ``truelight`` (the photo albedo with the true light's shading at the reconstructed normals)
@@ -65,7 +69,7 @@ def score_albedo(rec, ex, cfg=None, true_sh9: np.ndarray | None = None) -> tuple
     if len(rec.faces) == 0:
         return row, {}
     pa = PhotoAlbedo(rec.vertices, rec.faces, rec.normals, rec.shading, rec.albedo, ex.image,
-                     mask.astype(np.float32), cfg)
+                     mask.astype(np.float32), cfg, forward=forward)
     gt = ex.albedo_front.astype(np.float32) / 255.0
 
     # front, per pixel at the first hits

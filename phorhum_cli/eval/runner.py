@@ -248,7 +248,8 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     if settings.albedo == "photo" and len(rec.faces):
         from ..texture.photo_albedo import attach_photo_albedo
 
-        attach_photo_albedo(rec, ex.image, None, ex.mask.astype(np.float32), "photo")
+        attach_photo_albedo(rec, ex.image, None, ex.mask.astype(np.float32), "photo",
+                            forward=getattr(kw.get("body"), "forward", None))
     gt_mesh = _mesh(ex.vertices, ex.faces)
     gt_normals = np.asarray(gt_mesh.vertex_normals, np.float32)
     gt_alb = ex.mesh_albedo.astype(np.float32) / 255.0

@@ -42,6 +42,7 @@ per-texel atlas (it is an :data:`~phorhum_cli.texture.bake.AlbedoFn`), and throu
 """
 from __future__ import annotations
 
+import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -108,6 +109,24 @@ class PhotoAlbedoConfig:
     (benchmarks/albedo.py --stride 5, cached reconstructions): front (seen) 17.47 -> 17.44 dB,
     back 9.65 -> 9.64, front union 13.52 -> 13.51 (0.5: 17.47 / 9.66 / 13.52): noise there,
     where most garments are one colour all round and the back's score is the silhouette's."""
+    back_of_head: float = 1.0
+    """Share (0..1) of the unseen back of the head whose colour is the de-lit photo's over the
+    top of the head as the photo sees it (the part above the eyes: hair, or the scalp of a bald
+    head) instead of the colour-matched network albedo, scaled by 1 - w. The back of a head
+    resembles its top more than its face, but its nearest seen vertices are the face's edges
+    (cheeks, ears, jaw): a black-haired head came out skin-coloured behind
+    (``examples/pifu_ryota.png``). Geometric, without the body fit: the head is the mesh's top
+    ``head_band`` of its height within ``head_radius`` of its crown's axis (a hand raised above
+    the head is not told apart), and behind its middle in depth. 0: off."""
+    head_band: float = 0.13
+    """Share of the mesh's height, from its top, that the head occupies (a head is ~1/7.5 of a
+    standing person); the rule fades out over its lowest third (chin and neck)."""
+    head_radius: float = 0.07
+    """Horizontal radius of the head about its crown's vertical axis, as a share of the height."""
+    head_source_band: float = 0.04
+    """The seen part of the head that gives the colour: its top this share of the height, above
+    the forehead (a standing person's hairline lies ~0.03-0.04 below the crown, the eyes ~0.065),
+    each seen vertex weighted the more the higher it lies."""
     ceiling_percentile: float = 99.0
     """Albedo cannot exceed 1, so I / s above 1 over a region means the estimated shading is too
     dark: it is scaled up until this percentile of the regional (``match_neighbours`` seen
@@ -191,6 +210,10 @@ class PhotoAlbedoConfig:
             raise ConfigError("light_refit_limit must be >= 1, light_refit_min_vertices >= 9 and light_refit_rounds >= 0")
         if self.light_refit_order not in (4, 9):
             raise ConfigError(f"light_refit_order {self.light_refit_order} must be 4 or 9")
+        if not 0.0 <= self.back_of_head <= 1.0 or not 0.0 < self.head_source_band < self.head_band <= 0.5 \
+                or self.head_radius <= 0:
+            raise ConfigError("back_of_head must be in [0, 1], 0 < head_source_band < head_band <= 0.5 and "
+                              "head_radius > 0")
         if self.gain_anchors < 0:
             raise ConfigError(f"gain_anchors {self.gain_anchors} must be >= 0 (0: every vertex)")
         if self.match_neighbours < 1 or self.gain_limit < 1.0:
@@ -284,12 +307,14 @@ class PhotoAlbedo:
     vertices (V, 3) camera frame, faces (F, 3); per vertex ``normals`` (V, 3) unit, ``shading``
     (V, 3) s(n, l) of the input light and ``network_albedo`` (V, 3) in [0, 1]; ``photo``
     (P, P, 3) uint8 or float in [0, 1] in the crop frame (:func:`crop_photo`), ``matte``
-    (P, P) in [0, 1] or None.
+    (P, P) in [0, 1] or None; ``forward`` (3,): the way the person faces in the camera frame
+    (the fitted body's, ``BodyParams.forward``), which tells the back of the head from the face
+    (``back_of_head``; None: that rule is off).
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, shading: np.ndarray,
                  network_albedo: np.ndarray, photo: np.ndarray, matte: np.ndarray | None = None,
-                 cfg: PhotoAlbedoConfig = PhotoAlbedoConfig()) -> None:
+                 cfg: PhotoAlbedoConfig = PhotoAlbedoConfig(), forward: np.ndarray | None = None) -> None:
         from scipy.spatial import cKDTree
 
         from ..render.raycast import RayCaster
@@ -333,7 +358,9 @@ class PhotoAlbedo:
             delit, w, clipped = self._seen(self.vertices)
         self.vertex_weight = w
         self.gain, self.hue = self._gains(delit, np.where(clipped, 0.0, w))
-        self._vertex_albedo = self._blend(delit, w, clipped, self._matched(self.network_albedo, self.gain, self.hue, w))
+        self.head_share, self.head_colour = self._head(delit, np.where(clipped, 0.0, w), forward)
+        self._vertex_albedo = self._blend(delit, w, clipped, self._matched(self.network_albedo, self.gain, self.hue, w,
+                                                                           self.head_share, self.head_colour))
 
     # -- image-space weight: reconstructed silhouette and matte -------------------------------
     def _weight_map(self, matte) -> np.ndarray:
@@ -524,15 +551,69 @@ class PhotoAlbedo:
             scale *= max(1.0, float(np.percentile(regional / scale, cfg.ceiling_percentile)))
         return scale
 
-    def _matched(self, net: np.ndarray, gain: np.ndarray, hue: np.ndarray, w: np.ndarray) -> np.ndarray:
+    def _matched(self, net: np.ndarray, gain: np.ndarray, hue: np.ndarray, w: np.ndarray,
+                 head_share: np.ndarray | None = None, head_colour: np.ndarray | None = None) -> np.ndarray:
         """The network albedo (N, 3) colour-matched: times its gain, its hue moved toward the
         seen neighbours' ``hue`` (luminance kept) by ``unseen_hue`` x (1 - w), w (N,) the photo's
-        weight there: fully where the photo sees nothing, not where it takes over anyway."""
+        weight there: fully where the photo sees nothing, not where it takes over anyway; then,
+        on the back of the head, toward ``head_colour`` (N, 3) by ``head_share`` (N,) x (1 - w)."""
         m = net * gain
+        unseen = (1.0 - np.clip(w, 0.0, 1.0))[:, None]
         if self.cfg.unseen_hue > 0:
-            s = self.cfg.unseen_hue * (1.0 - np.clip(w, 0.0, 1.0))[:, None]
+            s = self.cfg.unseen_hue * unseen
             m = (1.0 - s) * m + s * (m @ LUMA)[:, None] * hue
+        if head_share is not None and head_share.any():
+            s = head_share[:, None] * unseen
+            m = (1.0 - s) * m + s * head_colour
         return m
+
+    def _head(self, delit: np.ndarray, w: np.ndarray, forward: np.ndarray | None
+              ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Where the back-of-head rule applies (``back_of_head``): per vertex its share (V,) in
+        [0, 1] (before the 1 - w of the photo's weight) and colour (V, 3), the weighted de-lit
+        colour of the nearest confidently seen vertices of the head's top; (None, None) where
+        there is no head top to see or no ``forward`` (the person's facing, (3,)) to tell its
+        back from the face. Camera frame: y points down."""
+        from scipy.spatial import cKDTree
+
+        cfg = self.cfg
+        if cfg.back_of_head <= 0 or forward is None:
+            return None, None
+        fwd = np.array([forward[0], forward[2]], np.float64)  # the facing, horizontally (x, z)
+        if np.linalg.norm(fwd) < 0.3:  # lying or bent over: no clear back of the head
+            return None, None
+        fwd /= np.linalg.norm(fwd)
+        v = self.vertices
+        top, height = v[:, 1].min(), np.ptp(v[:, 1])
+        if height <= 0:
+            return None, None
+        below = (v[:, 1] - top) / height  # 0 at the crown, 1 at the feet
+        crown = below < 0.02
+        axis = np.median(v[crown][:, [0, 2]], axis=0)  # the crown's vertical axis (x, z)
+        radial = np.linalg.norm(v[:, [0, 2]] - axis, axis=1) / height
+        head = (below < cfg.head_band) & (radial < cfg.head_radius)
+        source = np.flatnonzero(head & (below < cfg.head_source_band) & (w >= cfg.match_min_weight))
+        if len(source) < 20:
+            return None, None
+        # behind the head's middle in depth at the face's height (its grazing sides, the cheeks,
+        # keep their colour), from further forward above the eyes (the temples), fading out over
+        # the lowest third of the head (chin, neck)
+        behind = -(v[:, [0, 2]] - axis) @ fwd  # metres behind the crown's axis
+        mid = float(np.median(behind[head]))
+        eyes = 0.5 * cfg.head_band
+        lo = mid - height * (0.01 + 0.025 * (1.0 - _smoothstep(eyes - 0.015, eyes + 0.005, below)))
+        depth = _smoothstep(0.0, 0.03 * height, behind - lo)
+        fade = 1.0 - _smoothstep(cfg.head_band * 2.0 / 3.0, cfg.head_band, below)
+        share = np.where(head, cfg.back_of_head * depth * fade, 0.0).astype(np.float32)
+        colour = np.zeros((len(v), 3), np.float32)
+        tgt = np.flatnonzero(share > 0)
+        if len(tgt):
+            k = min(64, len(source))
+            _, nb = cKDTree(v[source]).query(v[tgt], k=k, workers=-1)
+            nb = nb.reshape(len(tgt), k)
+            wt = (w * (1.0 - below / cfg.head_source_band))[source][nb]
+            colour[tgt] = np.einsum("nk,nkc->nc", wt, delit[source][nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
+        return share, np.clip(colour, 0.0, 1.0)
 
     def _gains(self, delit: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per vertex colour gain (V, 3): the weighted log-mean of de-lit / network over the
@@ -599,10 +680,14 @@ class PhotoAlbedo:
         iw /= iw.sum(1, keepdims=True)  # (N, k)
         gain = np.einsum("nk,nkc->nc", iw, self.gain[nb])
         hue = np.einsum("nk,nkc->nc", iw, self.hue[nb])
+        head_share = head_colour = None
+        if self.head_share is not None:
+            head_share = np.einsum("nk,nk->n", iw, self.head_share[nb])
+            head_colour = np.einsum("nk,nkc->nc", iw, self.head_colour[nb])
         net = (np.einsum("nk,nkc->nc", iw, self.network_albedo[nb]) if network_albedo is None
                else np.clip(np.asarray(network_albedo, np.float32), 0.0, 1.0))
         delit, w, clipped = self._seen(p)
-        return self._blend(delit, w, clipped, self._matched(net, gain, hue, w)), w
+        return self._blend(delit, w, clipped, self._matched(net, gain, hue, w, head_share, head_colour)), w
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.query(points)[0]
@@ -629,7 +714,23 @@ def photo_albedo_of_result(result_dir: str | Path, surf: dict | None = None,
     matte = None
     if (result_dir / MATTE_FILE).exists():
         matte = load_image(result_dir / MATTE_FILE)[..., 0].astype(np.float32) / 255.0
-    return PhotoAlbedo(surf["vertices"], surf["faces"], surf["normals"], surf["shading"], net, photo, matte, cfg)
+    return PhotoAlbedo(surf["vertices"], surf["faces"], surf["normals"], surf["shading"], net, photo, matte, cfg,
+                       forward=result_forward(result_dir))
+
+
+def result_forward(result_dir: str | Path) -> np.ndarray | None:
+    """The facing (3,) of the body a reconstruction folder was made around (its body.json), or
+    None (a body-free result, or a body.json that cannot be read: the back-of-head rule is off)."""
+    from ..body.params import BodyParams
+
+    path = Path(result_dir) / "body.json"
+    if not path.exists():
+        return None
+    try:
+        return BodyParams.from_json(json.loads(path.read_text())).forward
+    except (OSError, ValueError, KeyError, TypeError, ConfigError) as exc:
+        log.warning("%s: %s; the back of the head keeps the colour-matched network albedo", path, exc)
+        return None
 
 
 def surface_albedo(surf: dict, albedo: str, where: str = "surface.npz") -> np.ndarray:
@@ -650,12 +751,14 @@ def surface_albedo(surf: dict, albedo: str, where: str = "surface.npz") -> np.nd
 
 
 def attach_photo_albedo(rec, image: np.ndarray, transform: dict | None, mask: np.ndarray | None,
-                        source: str = "photo", cfg: PhotoAlbedoConfig = PhotoAlbedoConfig()) -> dict:
+                        source: str = "photo", cfg: PhotoAlbedoConfig = PhotoAlbedoConfig(),
+                        forward: np.ndarray | None = None) -> dict:
     """Compute the photo albedo of a fresh :class:`~phorhum_cli.pipeline.Reconstruction` and, for
     ``source`` ``photo``, make it the reconstruction's albedo (``rec.albedo``, ``rec.shaded``).
 
     ``image`` (H, W, 3) uint8 is the full photo, ``transform`` the detector's crop transform
-    (None: ``image`` is the pre-cropped input), ``mask`` the detector's matte in the crop.
+    (None: ``image`` is the pre-cropped input), ``mask`` the detector's matte in the crop,
+    ``forward`` the fitted body's facing (:class:`PhotoAlbedo`).
     Returns what the result folder keeps: ``photo`` (P, P, 3) uint8, ``matte`` (P, P) float32 or
     None, ``albedo_network`` and ``albedo_photo`` (V, 3) float32; and ``photo_albedo``, the
     :class:`PhotoAlbedo` itself (the same one :func:`photo_albedo_of_result` rebuilds from those
@@ -667,7 +770,7 @@ def attach_photo_albedo(rec, image: np.ndarray, transform: dict | None, mask: np
     t = time.perf_counter()
     photo, matte = crop_photo(image, transform, mask, cfg.max_side)
     net = np.asarray(rec.albedo, np.float32)
-    pa = PhotoAlbedo(rec.vertices, rec.faces, rec.normals, rec.shading, net, photo, matte, cfg)
+    pa = PhotoAlbedo(rec.vertices, rec.faces, rec.normals, rec.shading, net, photo, matte, cfg, forward=forward)
     alb = pa.vertex_albedo()
     if source == "photo":
         rec.albedo = alb

@@ -129,6 +129,68 @@ def test_unseen_side_takes_the_seen_hue_and_keeps_the_network_luminance():
     assert (grey[back] @ luma).std() > 0.02  # the network's luminance variation is kept
 
 
+def figure():
+    """A standing 1.7 m figure in the camera frame (y down): a cylinder body and a sphere head
+    (radius 0.11 m, centre 0.12 m below the top). -> (vertices, faces, normals, head centre)."""
+    top = -0.85
+    head_c = CENTRE + np.array([0.0, top + 0.11, 0.0])
+    body = trimesh.creation.cylinder(radius=0.16, height=1.45, sections=48)
+    body.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    body.apply_translation(CENTRE + np.array([0.0, top + 0.22 + 0.725, 0.0]))
+    head = trimesh.creation.icosphere(subdivisions=4, radius=0.11)
+    head.apply_translation(head_c)
+    body = body.subdivide().subdivide()
+    m = trimesh.util.concatenate([body, head])
+    return m.vertices, m.faces, m.vertex_normals.astype(np.float32), head_c
+
+
+def test_back_of_the_head_takes_the_colour_of_its_top_not_of_the_face():
+    """A figure facing the camera whose photo shows dark hair (0.08) on the top of its head above
+    a skin-coloured face (0.6), and a network that makes the whole head skin-coloured: with
+    back_of_head 1 the back of the head comes out hair-dark (within 0.05 of 0.08), the face and
+    the grey body stay as the photo shows them; with 0 the back keeps the face's colour (> 0.4).
+    Had the fit found the person facing away, the hidden side would be their face: left as is;
+    and without a facing (a body-free result) the rule is off."""
+    v, f, n, hc = figure()
+    hair = lambda p: (p[:, 1] < hc[1] - 0.04) & (np.linalg.norm(p - hc, axis=1) < 0.115)  # noqa: E731
+    face = lambda p: (np.linalg.norm(p - hc, axis=1) < 0.115) & ~hair(p)  # noqa: E731
+
+    def albedo(p):
+        a = np.full((len(p), 3), 0.4)
+        a[face(p)] = 0.6
+        a[hair(p)] = 0.08
+        return a
+
+    R = 256
+    caster = RayCaster(v, f)
+    d = camera.ray_directions(R, R).reshape(-1, 3)
+    h = caster.first_hits(np.zeros_like(d), d)
+    p = d[h.hit] * h.t[h.hit][:, None]
+    fn = trimesh.Trimesh(v, f, process=False).face_normals[h.face[h.hit]]
+    photo = np.ones((R * R, 3), np.float32)
+    photo[h.hit] = np.clip(albedo(p) * lambert(fn), 0, 1)
+    photo, cov = photo.reshape(R, R, 3), h.hit.reshape(R, R).astype(np.float32)
+    net = np.full((len(v), 3), 0.4, np.float32)
+    on_head = np.linalg.norm(v - hc, axis=1) < 0.115
+    net[on_head] = 0.6
+    back = on_head & (v[:, 2] > hc[2] + 0.06) & (v[:, 1] < hc[1] + 0.03)
+    front_face = on_head & (v[:, 2] < hc[2] - 0.08) & (v[:, 1] > hc[1] - 0.02)
+    trunk = (~on_head) & (v[:, 2] < CENTRE[2] - 0.1) & (np.abs(v[:, 1]) < 0.3)
+    def albedo_with(share, forward):
+        return PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(back_of_head=share),
+                           forward=forward).vertex_albedo()
+
+    towards, away = np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, 1.0])
+    on, off = albedo_with(1.0, towards), albedo_with(0.0, towards)
+    assert np.abs(albedo_with(1.0, away)[back] - off[back]).max() < 1e-6
+    assert np.abs(albedo_with(1.0, None) - off).max() < 1e-6
+    assert back.sum() > 50 and front_face.sum() > 20 and trunk.sum() > 100
+    assert np.median(off[back]) > 0.4, np.median(off[back])
+    assert abs(np.median(on[back]) - 0.08) < 0.05, np.median(on[back])
+    assert abs(np.median(on[front_face]) - 0.6) < 0.05 and abs(np.median(on[trunk]) - 0.4) < 0.05
+    assert np.abs(on[trunk] - off[trunk]).max() < 1e-6  # the rule stays on the head
+
+
 def test_network_colour_trust_moves_a_wrongly_coloured_light_toward_the_network():
     """A sphere of albedo 0.4 photographed under the test light, estimated light too blue
     (shading x (0.8, 1.0, 1.25)), network albedo right in colour: trusted 0 the de-lit front is
