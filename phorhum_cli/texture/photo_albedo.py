@@ -42,7 +42,6 @@ per-texel atlas (it is an :data:`~phorhum_cli.texture.bake.AlbedoFn`), and throu
 """
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -721,15 +720,15 @@ def photo_albedo_of_result(result_dir: str | Path, surf: dict | None = None,
 def result_forward(result_dir: str | Path) -> np.ndarray | None:
     """The facing (3,) of the body a reconstruction folder was made around (its body.json), or
     None (a body-free result, or a body.json that cannot be read: the back-of-head rule is off)."""
-    from ..body.params import BodyParams
+    from ..body.params import read_body
 
     path = Path(result_dir) / "body.json"
     if not path.exists():
         return None
     try:
-        return BodyParams.from_json(json.loads(path.read_text())).forward
-    except (OSError, ValueError, KeyError, TypeError, ConfigError) as exc:
-        log.warning("%s: %s; the back of the head keeps the colour-matched network albedo", path, exc)
+        return read_body(path)[0].forward
+    except ConfigError as exc:
+        log.warning("%s; the back of the head keeps the colour-matched network albedo", exc)
         return None
 
 

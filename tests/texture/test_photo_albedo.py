@@ -191,6 +191,22 @@ def test_back_of_the_head_takes_the_colour_of_its_top_not_of_the_face():
     assert np.abs(on[trunk] - off[trunk]).max() < 1e-6  # the rule stays on the head
 
 
+def test_result_facing_comes_from_its_body_json(tmp_path, caplog):
+    """A result folder's body.json gives the facing (Anny faces -Y: rotated into the camera frame);
+    no body.json (a body-free result) gives None, a broken one None and a warning."""
+    from phorhum_cli.body.model import ANNY_TO_CAMERA
+    from phorhum_cli.body.params import BodyParams
+    from phorhum_cli.texture.photo_albedo import result_forward
+
+    assert result_forward(tmp_path) is None
+    body = BodyParams(phenotype={"gender": 0.5}, bone_rotvecs={}, rotation=ANNY_TO_CAMERA)
+    (tmp_path / "body.json").write_text(json.dumps(body.to_json()))
+    fwd = result_forward(tmp_path)
+    assert np.allclose(fwd, body.forward) and fwd[2] < -0.99  # facing the camera: toward -z
+    (tmp_path / "body.json").write_text("{not json")
+    assert result_forward(tmp_path) is None and "body.json" in caplog.text
+
+
 def test_network_colour_trust_moves_a_wrongly_coloured_light_toward_the_network():
     """A sphere of albedo 0.4 photographed under the test light, estimated light too blue
     (shading x (0.8, 1.0, 1.25)), network albedo right in colour: trusted 0 the de-lit front is
