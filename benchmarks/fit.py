@@ -47,7 +47,10 @@ def main() -> None:
     for kv in args.set:
         k, v = kv.split("=", 1)
         kind = type(getattr(FitConfig, k))
-        over[k] = (v.lower() in ("1", "true", "yes")) if kind is bool else kind(v)
+        if kind is tuple:  # e.g. steps=10,30,20
+            over[k] = tuple(type(x)(y) for x, y in zip(getattr(FitConfig, k), v.split(",")))
+        else:
+            over[k] = (v.lower() in ("1", "true", "yes")) if kind is bool else kind(v)
     cfg = dataclasses.replace(FitConfig(), **over)
 
     from phorhum_cli.body.evaluate import evaluate_dataset, summarise

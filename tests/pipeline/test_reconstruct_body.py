@@ -61,6 +61,12 @@ def test_residual_off_gives_the_body(body_ckpt, tmp_path, monkeypatch):
     dist, _ = MeshQuery(body.vertices, body.faces, winding=False).closest(mesh.vertices)
     assert float(np.median(dist)) < 0.01 and float(np.percentile(dist, 95)) < 0.03
     assert len(surf["vertices"]) == len(mesh.vertices)
+    # the photo albedo (its back of the head told from the face by the fitted body's facing) is
+    # the one bake rebuilds from the folder, body.json included
+    from phorhum_cli.texture.photo_albedo import photo_albedo_of_result, result_forward
+
+    assert result_forward(d) is not None
+    assert np.abs(photo_albedo_of_result(d).vertex_albedo() - surf["albedo_photo"]).max() < 1e-6
 
     # reconstruct rigs the surface in a worker thread beside the photo albedo: its avatar.glb
     # holds the same geometry, skin and colours as rigging the finished folder afresh
