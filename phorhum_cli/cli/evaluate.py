@@ -28,6 +28,7 @@ def evaluate(
     body: str = typer.Option("fit", "--body", help="Body-prior networks: 'fit' the body to each picture (as reconstruct does) or use the example's 'true' body."),
     residual: bool = typer.Option(True, "--residual/--no-residual", help="--no-residual: switch f's SDF output off (a body-prior network then gives the fitted body alone)."),
     silhouette: bool = typer.Option(False, "--silhouette/--no-silhouette", help="Keep the surface inside the cone of the example's mask, as reconstruct --silhouette does with the detector's matte."),
+    matte: str = typer.Option("true", "--matte", help="The matte the network's input is cut out with: the example's 'true' mask, or the 'detector''s (MediaPipe's segmentation, as reconstruct gets it from a photo)."),
     albedo: str = typer.Option("network", "--albedo", help="Albedo the A and S renders score: 'network' (the network's own, as the paper and earlier rows) or 'photo' (what reconstruct writes: the seen side de-lit from the example's picture)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing results.json / results.md."),
@@ -60,8 +61,11 @@ def evaluate(
         raise ConfigError(f"--body {body!r} must be 'fit' or 'true'")
     if albedo not in ("network", "photo"):
         raise ConfigError(f"--albedo {albedo!r} must be 'network' or 'photo'")
+    if matte not in runner.MATTES:
+        raise ConfigError(f"--matte {matte!r} must be one of {', '.join(runner.MATTES)}")
     settings = runner.EvalSettings(resolution=resolution, n_points=points, feature_interp=feature_interp,
-                                   body=body, residual=residual, silhouette=silhouette, albedo=albedo)
+                                   body=body, residual=residual, silhouette=silhouette, albedo=albedo,
+                                   matte=matte)
     runner.MeshConfig(resolution=resolution)  # validate before loading anything
     dev = resolve_device(device)
     if data is not None:

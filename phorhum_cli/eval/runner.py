@@ -92,6 +92,11 @@ class EvalSettings:
     silhouette: bool = False
     """Keep the surface inside the cone of the example's mask (the matte a matted network sees),
     as ``reconstruct --silhouette`` does with the detector's matte (``MeshConfig.silhouette``)."""
+    matte: str = "true"
+    """The matte a matted network sees its input through (and the silhouette bound and the photo
+    albedo use): the example's ``true`` mask, or the ``detector``'s, MediaPipe's segmentation
+    of the picture as ``reconstruct`` gets it from a photo (soft, with its misses: hands, feet,
+    dark legs in a dark scene). The scores are always against the true meshes and images."""
     albedo: str = "network"
     """Which albedo the A (and S) renders score: ``network`` (the network's own, comparable with
     the paper and every earlier row) or ``photo`` (what ``reconstruct`` writes by default: the
@@ -206,6 +211,30 @@ def example_body(ex: Example, how: str = "fit", device="cpu"):
     return body_sdf(body, fit.params)
 
 
+MATTES = ("true", "detector")
+"""Values of ``EvalSettings.matte``."""
+
+
+def example_matte(ex: Example, how: str = "true") -> np.ndarray:
+    """(R, R) float32 in [0, 1]: the example's true mask, or (``detector``) MediaPipe's soft
+    segmentation of its picture, found as ``reconstruct`` finds a photo's (the picture scaled to
+    512² first, as the body fit sees it); all zeros where the detector finds nobody."""
+    if how == "true":
+        return ex.mask.astype(np.float32)
+    if how != "detector":
+        raise ConfigError(f"matte {how!r} must be one of {', '.join(MATTES)}")
+    import cv2
+
+    from ..detect.people import detect_people
+
+    R = ex.image.shape[0]
+    people = detect_people(cv2.resize(ex.image, (512, 512), interpolation=cv2.INTER_LINEAR))
+    if not people or people[0].mask is None:
+        log.warning("%s: the detector finds nobody; its matte is empty", ex.name)
+        return np.zeros((R, R), np.float32)
+    return np.clip(cv2.resize(people[0].mask, (R, R), interpolation=cv2.INTER_AREA), 0.0, 1.0).astype(np.float32)
+
+
 def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
                      progress: ProgressFn | None = None, reconstruct=None) -> tuple[dict, dict]:
     """Reconstruct and score one example.
@@ -219,13 +248,19 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     R = ex.image.shape[0]
     run = reconstruct or reconstruct_image
     # The model's input convention: a matted model sees the person on white, as reconstruct
-    # gives it from the detector's segmentation; here the ground-truth mask does that.
+    # gives it from the detector's segmentation; here the ground-truth mask does that, or the
+    # detector's own (settings.matte).
     net_in = ex.image
     kw = {}
+    matte = example_matte(ex, settings.matte)
     if getattr(getattr(model, "cfg", None), "input_matte", False):
-        net_in = np.where(ex.mask.astype(bool)[..., None], ex.image, np.uint8(255))
+        if settings.matte == "true":
+            net_in = np.where(ex.mask.astype(bool)[..., None], ex.image, np.uint8(255))
+        else:  # soft alpha over white, as detect's crop_from_person mattes a photo
+            a = matte[..., None]
+            net_in = (ex.image * a + 255.0 * (1.0 - a)).astype(np.uint8)
         if settings.silhouette:
-            kw["silhouette"] = ex.mask.astype(np.float32)
+            kw["silhouette"] = matte
     fallback = False
     if getattr(getattr(model, "cfg", None), "prior", "ellipsoid") == "body":
         from ..errors import NoPersonError
@@ -248,7 +283,7 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     if settings.albedo == "photo" and len(rec.faces):
         from ..texture.photo_albedo import attach_photo_albedo
 
-        attach_photo_albedo(rec, ex.image, None, ex.mask.astype(np.float32), "photo",
+        attach_photo_albedo(rec, ex.image, None, matte, "photo",
                             forward=getattr(kw.get("body"), "forward", None))
     gt_mesh = _mesh(ex.vertices, ex.faces)
     gt_normals = np.asarray(gt_mesh.vertex_normals, np.float32)

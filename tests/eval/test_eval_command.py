@@ -150,3 +150,26 @@ def test_albedo_photo_scores_what_reconstruct_writes(tiny, monkeypatch, capsys):
     assert means["photo"]["ch"] == pytest.approx(means["network"]["ch"])  # the geometry is the same
     assert run(monkeypatch, "--data", root / "data", "-c", ckpt, "--out", root / "alb-bad", "--albedo", "paint", *FAST) == 2
     assert "--albedo" in capsys.readouterr().err
+
+
+def test_detector_matte_is_mediapipes_segmentation(monkeypatch, capsys, tiny):
+    """--matte detector cuts the input out with MediaPipe's segmentation of the picture, as
+    reconstruct does a photo's: on the held-out generated person it overlaps the true mask
+    (IoU > 0.85, measured 0.96) without being it; a bad value is one line and exit 2."""
+    from pathlib import Path
+
+    from phorhum_cli.errors import ConfigError
+    from phorhum_cli.eval.runner import example_matte, load_example
+
+    ex = load_example(Path(__file__).resolve().parents[1] / "data" / "heldout_test_ex000000.npz")
+    m = example_matte(ex, "detector")
+    gt = ex.mask.astype(bool)
+    iou = ((m > 0.5) & gt).sum() / ((m > 0.5) | gt).sum()
+    assert m.shape == gt.shape and 0.0 <= m.min() and m.max() <= 1.0
+    assert 0.85 < iou < 1.0, iou
+    assert np.array_equal(example_matte(ex, "true"), gt.astype(np.float32))
+    with pytest.raises(ConfigError):
+        example_matte(ex, "paint")
+    root, ckpt = tiny
+    assert run(monkeypatch, "--data", root / "data", "-c", ckpt, "--out", root / "m-bad", "--matte", "paint", *FAST) == 2
+    assert "--matte" in capsys.readouterr().err
