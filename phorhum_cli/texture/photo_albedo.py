@@ -110,13 +110,16 @@ class PhotoAlbedoConfig:
     where most garments are one colour all round and the back's score is the silhouette's."""
     back_of_head: float = 1.0
     """Share (0..1) of the unseen back of the head whose colour is the de-lit photo's over the
-    top of the head as the photo sees it (the part above the eyes: hair, or the scalp of a bald
+    top of the head as the photo sees it (``head_source_band``: hair, or the scalp of a bald
     head) instead of the colour-matched network albedo, scaled by 1 - w. The back of a head
     resembles its top more than its face, but its nearest seen vertices are the face's edges
     (cheeks, ears, jaw): a black-haired head came out skin-coloured behind
-    (``examples/pifu_ryota.png``). Geometric, without the body fit: the head is the mesh's top
-    ``head_band`` of its height within ``head_radius`` of its crown's axis (a hand raised above
-    the head is not told apart), and behind its middle in depth. 0: off."""
+    (``examples/pifu_ryota.png``). The head is found geometrically: the mesh's top ``head_band``
+    of its height within ``head_radius`` of its crown's axis (a hand raised above the head is not
+    told apart); its back is what lies behind its middle along the fitted body's facing
+    (``PhotoAlbedo(forward=...)``; without one the rule is off). Generated test split (20
+    examples, cached reconstructions): back 9.64 -> 9.70 dB (better in 11, worse in 4), front
+    17.44 -> 17.45. 0: off."""
     head_band: float = 0.13
     """Share of the mesh's height, from its top, that the head occupies (a head is ~1/7.5 of a
     standing person); the rule fades out over its lowest third (chin and neck)."""
