@@ -34,7 +34,11 @@ Per query point x (camera frame):
   sees nothing, the hue is that region's de-lit hue too (``unseen_hue``: the network's own
   luminance kept), so the network's colour blotches do not show behind;
 * **result** ``w · de-lit + (1 − w) · matched network``: the blend hides the seam at the
-  silhouette, and the unseen side is the matched network albedo.
+  silhouette, and the unseen side is the matched network albedo;
+* **a greyscale photo** (``greyscale_chroma``) holds no colour to de-light, and the network's
+  light and albedo are never quite neutral: dividing a grey photo by a bluish estimated light
+  made a grey hoodie cream-coloured. Such a photo gets neutral shading and the network
+  albedo's luminance, so the person comes out in greys, as the photo shows them.
 
 :class:`PhotoAlbedo` is the one place this is computed: reconstruct's vertex colours, bake's
 per-texel atlas (it is an :data:`~phorhum_cli.texture.bake.AlbedoFn`), and through
@@ -134,6 +138,13 @@ class PhotoAlbedoConfig:
     dark: it is scaled up until this percentile of the regional (``match_neighbours`` seen
     vertices) de-lit luminance is 1 (never scaled down; 100 or more: off)."""
 
+    greyscale_chroma: float = 3.0 / 255.0
+    """A photo whose person (matte above 0.5; the whole crop without a matte) has 99 % of its
+    pixels within this of grey (largest minus smallest channel) is greyscale: its albedo is made
+    from the luminance of the shading and of the network's albedo (module docstring; 0: off). A
+    JPEG of a grey photo stays within 1-2 levels; a colour photo of a person in grey clothes
+    does not (skin alone is 20-40 levels from grey)."""
+
     light_refit: bool = True
     """Refit the directional part of the input light's shading to the photo (module docstring).
     Measured on the generated test split (benchmarks/albedo.py --stride 5, 20 examples, shipped
@@ -204,6 +215,8 @@ class PhotoAlbedoConfig:
             raise ConfigError(f"shading_floor {self.shading_floor} must be in (0, 1)")
         if not -1.0 <= self.cos_lo < self.cos_hi <= 1.0:
             raise ConfigError(f"need -1 <= cos_lo ({self.cos_lo}) < cos_hi ({self.cos_hi}) <= 1")
+        if not 0.0 <= self.greyscale_chroma < 1.0:
+            raise ConfigError(f"greyscale_chroma {self.greyscale_chroma} must be in [0, 1)")
         if self.depth_tolerance <= 0 or self.edge_band < 0 or self.matte_erode < 0:
             raise ConfigError("depth_tolerance must be > 0, edge_band and matte_erode >= 0")
         if not 50.0 <= self.ceiling_percentile:
@@ -285,6 +298,26 @@ def crop_photo(image: np.ndarray, transform: dict | None, mask: np.ndarray | Non
     return photo, matte
 
 
+def is_greyscale(photo: np.ndarray, matte: np.ndarray | None, chroma: float = PhotoAlbedoConfig.greyscale_chroma) -> bool:
+    """Whether a photo (P, P, 3) in [0, 1] is grey where its matte (P, P) is above 0.5 (the whole
+    photo without one): 99 % of those pixels within ``chroma`` of grey (0: never)."""
+    if chroma <= 0:
+        return False
+    ph = np.asarray(photo, np.float32)
+    spread = ph.max(-1) - ph.min(-1)  # (P, P)
+    if matte is not None and np.shape(matte) == spread.shape and (np.asarray(matte) > 0.5).sum() >= 100:
+        spread = spread[np.asarray(matte) > 0.5]
+    return bool(np.percentile(spread, 99.0) <= chroma)
+
+
+def neutral(colour: np.ndarray) -> np.ndarray:
+    """Colours (..., 3) -> their Rec. 709 luminance in all three channels, float32; a grey
+    colour stays bit for bit what it was (so a result folder rebuilds the same albedo)."""
+    c = np.asarray(colour, np.float32)
+    y = np.where(c.max(-1) == c.min(-1), c[..., 0], c @ LUMA)
+    return np.repeat(y[..., None], 3, axis=-1).astype(np.float32)
+
+
 def sample_bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear lookup of an (H, W, C) or (H, W) image at NDC positions uv (N, 2) (the camera's
     convention: ±1 at the outer pixel edges); outside the image the edge value is repeated.
@@ -337,6 +370,12 @@ class PhotoAlbedo:
         if ph.ndim != 3 or ph.shape[2] != 3 or ph.shape[0] != ph.shape[1]:
             raise ConfigError(f"photo must be a square (P, P, 3) image in the crop frame, got {ph.shape}")
         self.photo = ph.astype(np.float32) / 255.0 if ph.dtype == np.uint8 else ph.astype(np.float32)
+        self.greyscale = is_greyscale(self.photo, matte, cfg.greyscale_chroma)
+        """A greyscale photo: neutral shading and network albedo (module docstring)."""
+        if self.greyscale:
+            self.shading = neutral(self.shading)
+            self.network_albedo = neutral(self.network_albedo)
+            self.photo = neutral(self.photo)  # exactly grey (a JPEG's chroma noise gone)
         self.caster = RayCaster(self.vertices, self.faces)
         self.tree = cKDTree(self.vertices)
         self.weight_map = self._weight_map(matte)
@@ -688,6 +727,8 @@ class PhotoAlbedo:
             head_colour = np.einsum("nk,nkc->nc", iw, self.head_colour[nb])
         net = (np.einsum("nk,nkc->nc", iw, self.network_albedo[nb]) if network_albedo is None
                else np.clip(np.asarray(network_albedo, np.float32), 0.0, 1.0))
+        if self.greyscale and network_albedo is not None:
+            net = neutral(net)
         delit, w, clipped = self._seen(p)
         return self._blend(delit, w, clipped, self._matched(net, gain, hue, w, head_share, head_colour)), w
 
@@ -776,8 +817,13 @@ def attach_photo_albedo(rec, image: np.ndarray, transform: dict | None, mask: np
     alb = pa.vertex_albedo()
     if source == "photo":
         rec.albedo = alb
-        rec.shaded = np.clip(alb * rec.shading, 0.0, 1.0).astype(np.float32)
+        # a grey photo's person, shaded, is grey too (PhotoAlbedo.greyscale); surface.npz keeps
+        # the shading of the light as the network estimated it
+        shading = neutral(rec.shading) if pa.greyscale else rec.shading
+        rec.shaded = np.clip(alb * shading, 0.0, 1.0).astype(np.float32)
     rec.timings["photo_albedo_s"] = time.perf_counter() - t
-    log.info("photo albedo: %d x %d photo, %.0f %% of the vertices seen", photo.shape[1], photo.shape[0],
-             100.0 * float((pa.vertex_weight > 0).mean()))
+    if isinstance(getattr(rec, "stats", None), dict):
+        rec.stats["photo_greyscale"] = bool(pa.greyscale)
+    log.info("photo albedo: %d x %d photo%s, %.0f %% of the vertices seen", photo.shape[1], photo.shape[0],
+             " (greyscale)" if pa.greyscale else "", 100.0 * float((pa.vertex_weight > 0).mean()))
     return {"photo": photo, "matte": matte, "albedo_network": net, "albedo_photo": alb, "photo_albedo": pa}

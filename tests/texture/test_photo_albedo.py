@@ -14,7 +14,7 @@ from phorhum_cli import camera
 from phorhum_cli.errors import ConfigError, MeshError
 from phorhum_cli.render import sh as SH
 from phorhum_cli.render.raycast import RayCaster
-from phorhum_cli.texture.photo_albedo import (PhotoAlbedo, PhotoAlbedoConfig, crop_photo, delight,
+from phorhum_cli.texture.photo_albedo import (PhotoAlbedo, PhotoAlbedoConfig, crop_photo, delight, is_greyscale,
                                               sample_bilinear, surface_albedo)
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "heldout_test_ex000000.npz"
@@ -112,7 +112,8 @@ def test_sphere_front_is_de_lit_and_a_dark_suit_stays_dark_behind():
 def test_unseen_side_takes_the_seen_hue_and_keeps_the_network_luminance():
     """A grey (0.4) sphere whose network albedo is grey in front but blue-green blotches behind:
     with unseen_hue 1 the back comes out grey (the photo's hue) at the matched network's own
-    luminance; with 0 it keeps the network's hue."""
+    luminance; with 0 it keeps the network's hue. (The rendered photo is grey, which would make
+    it a greyscale photo: that rule is off here, as for a colour photo of a grey garment.)"""
     photo, cov = render_photo(lambda p: np.full((len(p), 3), 0.4))
     v, f, n = sphere()
     back = v[:, 2] > CENTRE[2] + 0.3
@@ -120,13 +121,51 @@ def test_unseen_side_takes_the_seen_hue_and_keeps_the_network_luminance():
     blotch = 1.0 + 0.3 * np.sin(10.0 * v[back, 0])[:, None]
     net[back] = (np.array([0.3, 0.45, 0.5]) * blotch).astype(np.float32)
     luma = np.asarray(SH.LUMA, np.float32)
-    kept = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(unseen_hue=0.0)).vertex_albedo()
-    grey = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(unseen_hue=1.0)).vertex_albedo()
+    kept = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(unseen_hue=0.0, greyscale_chroma=0.0)).vertex_albedo()
+    grey = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(unseen_hue=1.0, greyscale_chroma=0.0)).vertex_albedo()
     assert (kept[back, 2] - kept[back, 0]).min() > 0.1  # blue-green, as the network has it
     spread = grey[back].max(1) - grey[back].min(1)
     assert spread.max() < 0.01, spread.max()
     assert np.abs(grey[back] @ luma - kept[back] @ luma).max() < 2e-3
     assert (grey[back] @ luma).std() > 0.02  # the network's luminance variation is kept
+
+
+def test_greyscale_photo_gives_a_grey_albedo_under_a_coloured_light():
+    """A grey (0.4) sphere photographed in greyscale, with a bluish estimated light and a reddish
+    network albedo: divided as it is, the grey photo comes out yellow (chroma > 0.05); as a
+    greyscale photo it comes out grey all round (chroma 0), the seen side at 0.4."""
+    photo, cov = render_photo(lambda p: np.full((len(p), 3), 0.4))
+    photo = np.repeat(photo.mean(-1, keepdims=True), 3, axis=-1)
+    v, f, n = sphere()
+    tint = np.array([0.9, 1.0, 1.2], np.float32)
+    net = np.tile(np.array([0.55, 0.4, 0.35], np.float32), (len(v), 1))
+    off = PhotoAlbedo(v, f, n, lambert(n) * tint, net, photo, cov, PhotoAlbedoConfig(greyscale_chroma=0.0))
+    on = PhotoAlbedo(v, f, n, lambert(n) * tint, net, photo, cov)
+    assert not off.greyscale and on.greyscale
+    chroma = lambda a: a.max(1) - a.min(1)
+    assert chroma(off.vertex_albedo()).mean() > 0.05
+    alb = on.vertex_albedo()
+    assert chroma(alb).max() < 1e-6, chroma(alb).max()
+    front = on.vertex_weight > 0.95
+    assert front.sum() > 200 and np.abs(alb[front, 0] - 0.4).max() < 0.02, np.abs(alb[front, 0] - 0.4).max()
+    pts = v[::7] * 1.001
+    assert chroma(on.query(pts, network_albedo=net[::7])[0]).max() < 1e-6  # bake's per-texel query too
+
+
+def test_greyscale_detection_reads_the_person_not_the_background():
+    rng = np.random.default_rng(0)
+    grey = np.repeat(rng.random((64, 64, 1)), 3, axis=-1).astype(np.float32)
+    jpeg_noise = np.clip(grey + rng.integers(-1, 2, grey.shape) / 255.0, 0, 1)  # a JPEG's 1-level chroma noise
+    assert is_greyscale(grey, None) and is_greyscale(jpeg_noise, None)
+    skin = grey.copy()
+    skin[20:40, 20:40] *= np.array([1.0, 0.85, 0.75], np.float32)  # a face: tens of levels from grey
+    assert not is_greyscale(skin, None)
+    matte = np.zeros((64, 64), np.float32)
+    matte[10:50, 10:50] = 1.0
+    coloured_wall = grey.copy()
+    coloured_wall[:5] = [0.2, 0.5, 0.9]  # outside the person's matte
+    assert is_greyscale(coloured_wall, matte) and not is_greyscale(coloured_wall, None)
+    assert not is_greyscale(grey, None, chroma=0.0)
 
 
 def figure():
@@ -211,7 +250,8 @@ def test_network_colour_trust_moves_a_wrongly_coloured_light_toward_the_network(
     """A sphere of albedo 0.4 photographed under the test light, estimated light too blue
     (shading x (0.8, 1.0, 1.25)), network albedo right in colour: trusted 0 the de-lit front is
     off by the light's error (0.5, 0.4, 0.32); trusted 1 the light's gain is undone (0.4 all
-    round, within 0.02); halfway it lies between, at the geometric mean."""
+    round, within 0.02); halfway it lies between, at the geometric mean. (A colour photo's
+    case: the greyscale rule, which the grey render would trigger, is off.)"""
     photo, cov = render_photo(lambda p: np.full((len(p), 3), 0.4))
     v, f, n = sphere()
     wrong = lambert(n) * np.array([0.8, 1.0, 1.25], np.float32)
@@ -219,7 +259,7 @@ def test_network_colour_trust_moves_a_wrongly_coloured_light_toward_the_network(
     facing = -np.einsum("vd,vd->v", n, v / np.linalg.norm(v, axis=1, keepdims=True)) > 0.7
     got = {}
     for trust in (0.0, 0.5, 1.0):
-        pa = PhotoAlbedo(v, f, n, wrong, net, photo, cov, PhotoAlbedoConfig(network_colour_trust=trust))
+        pa = PhotoAlbedo(v, f, n, wrong, net, photo, cov, PhotoAlbedoConfig(network_colour_trust=trust, greyscale_chroma=0.0))
         got[trust] = np.median(pa.vertex_albedo()[facing], 0)
     assert np.abs(got[0.0] - 0.4 / np.array([0.8, 1.0, 1.25])).max() < 0.02, got
     assert np.abs(got[1.0] - 0.4).max() < 0.02, got
@@ -395,10 +435,12 @@ def test_bad_albedo_source_is_one_line_and_exit_2(tmp_path, tiny_checkpoint, per
     assert len(lines) == 1 and "photo, network" in lines[0], r.stderr
 
 
-def test_reconstructs_photo_albedo_is_the_one_bake_rebuilds_from_the_folder(tmp_path):
+@pytest.mark.parametrize("grey", [False, True])
+def test_reconstructs_photo_albedo_is_the_one_bake_rebuilds_from_the_folder(tmp_path, grey):
     """``reconstruct --texture`` bakes with the PhotoAlbedo it made the vertex albedo with; it
     must equal the one ``phorhum bake`` rebuilds later from photo.png / photo_matte.png /
-    surface.npz (the matte is quantised as the PNG stores it), texel for texel."""
+    surface.npz (the matte is quantised as the PNG stores it), texel for texel; a greyscale
+    photo too."""
     from types import SimpleNamespace
 
     from phorhum_cli.io.images import save_png
@@ -410,12 +452,20 @@ def test_reconstructs_photo_albedo_is_the_one_bake_rebuilds_from_the_folder(tmp_
     rec = SimpleNamespace(vertices=v.astype(np.float32), faces=f, normals=n, shading=shading,
                           albedo=rng.random((len(v), 3)).astype(np.float32), timings={})
     photo = (rng.random((120, 120, 3)) * 255).astype(np.uint8)
+    if grey:
+        photo[:] = photo[..., :1]
+        rec.shading = shading = shading * np.array([0.9, 1.0, 1.2], np.float32)  # a bluish light
+        rec.shaded = None
     jj, ii = np.meshgrid(np.arange(120), np.arange(120))
     mask = np.clip(1.3 - np.hypot(jj - 60, ii - 60) / 40.0, 0, 1).astype(np.float32)  # soft edge
     parts = attach_photo_albedo(rec, photo, None, mask)
     save_png(tmp_path / PHOTO_FILE, parts["photo"])
     save_png(tmp_path / MATTE_FILE, np.repeat(parts["matte"][..., None], 3, axis=-1))
-    surf = {"vertices": rec.vertices, "faces": f.astype(np.int32), "normals": n, "shading": shading,
+    assert parts["photo_albedo"].greyscale == grey
+    if grey:  # grey albedo and grey shaded colours; the estimated light's own shading is kept
+        assert np.ptp(rec.albedo, axis=1).max() == 0 and np.ptp(rec.shaded, axis=1).max() == 0
+        assert np.array_equal(rec.shading, shading)
+    surf = {"vertices": rec.vertices, "faces": f.astype(np.int32), "normals": n, "shading": rec.shading,
             "albedo": parts["albedo_photo"], "albedo_network": parts["albedo_network"]}
     again = photo_albedo_of_result(tmp_path, surf)
     pts = v[rng.choice(len(v), 500)] + rng.normal(0, 0.003, (500, 3))
