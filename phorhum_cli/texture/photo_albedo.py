@@ -143,7 +143,8 @@ class PhotoAlbedoConfig:
     pixels within this of grey (largest minus smallest channel) is greyscale: its albedo is made
     from the luminance of the shading and of the network's albedo (module docstring; 0: off). A
     JPEG of a grey photo stays within 1-2 levels; a colour photo of a person in grey clothes
-    does not (skin alone is 20-40 levels from grey)."""
+    does not (``examples/pifu_ryota.png``, grey hoodie and black trousers: 89 levels at the 99th
+    percentile of its matte, its face 37 at the median)."""
 
     light_refit: bool = True
     """Refit the directional part of the input light's shading to the photo (module docstring).
