@@ -14,6 +14,11 @@ the network will see, so :func:`fit_dataset` fits every ``stride``-th example of
 keypoint residual, seconds; or ``failed`` with the reason when MediaPipe finds nobody).
 Training uses a converged fit instead of the perturbed true body for a share of its draws
 (``TrainConfig.fitted_body_share``); examples without one keep the perturbed true body.
+
+With ``mattes`` it also stores MediaPipe's soft matte of the picture, found as ``reconstruct``
+finds a photo's (``shard-000/ex-000123.matte.png``, 8-bit, the picture's size; none where
+MediaPipe finds nobody): training mattes a share of its inputs with it instead of the render's
+exact mask (``TrainConfig.detector_matte_share``), as a photo is matted.
 """
 from __future__ import annotations
 
@@ -30,12 +35,53 @@ log = logging.getLogger(__name__)
 
 FIT_FORMAT = "phorhum-dataset-fit/1"
 FIT_SUFFIX = ".fit.json"
+MATTE_SUFFIX = ".matte.png"
 
 
 def fit_path(example: str | Path) -> Path:
     """Where the fit of ``shard-*/ex-*.npz`` is stored (``ex-*.fit.json`` beside it)."""
     p = Path(example)
     return p.with_name(p.stem + FIT_SUFFIX)
+
+
+def matte_path(example: str | Path) -> Path:
+    """Where the detector matte of ``shard-*/ex-*.npz`` is stored (``ex-*.matte.png`` beside it)."""
+    p = Path(example)
+    return p.with_name(p.stem + MATTE_SUFFIX)
+
+
+def read_matte(example: str | Path, side: int):
+    """The stored detector matte of an example as (side, side) float32 in [0, 1], or None (none
+    stored). An unreadable or wrongly sized file raises DatasetError naming it."""
+    path = matte_path(example)
+    if not path.exists():
+        return None
+    import cv2
+    import numpy as np
+
+    m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if m is None or m.shape != (side, side):
+        raise DatasetError(f"{path}: unreadable detector matte (expected a {side}x{side} grey PNG); delete it and "
+                           "rerun `phorhum fit-dataset --mattes`")
+    return m.astype(np.float32) / 255.0
+
+
+def _write_matte(path: Path, matte) -> None:
+    """Write a (R, R) matte in [0, 1] to ``path`` as an 8-bit PNG, atomically."""
+    import cv2
+    import numpy as np
+
+    from ..errors import OutputError
+    from ..io.atomic import mkstemp
+
+    ok, buf = cv2.imencode(".png", (np.clip(matte, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8))
+    try:
+        fd, tmp = mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(buf.tobytes())
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path} ({exc.strerror or exc}); make the dataset folder writable") from None
 
 
 def read_fit(example: str | Path) -> BodyParams | None:
@@ -72,12 +118,13 @@ def _write_json(path: Path, rec: dict) -> None:
 
 
 def fit_dataset(body, data_dir: str | Path, stride: int = 1, offset: int = 0, limit: int | None = None,
-                overwrite: bool = False, cfg=None, progress=None) -> dict:
+                overwrite: bool = False, cfg=None, progress=None, mattes: bool = False) -> dict:
     """Fit the body of every ``stride``-th example (from ``offset``) of a dataset folder.
 
     Examples that already have a fit are skipped unless ``overwrite``. Returns counts:
     ``fitted``, ``converged``, ``failed`` (no landmarks), ``skipped`` (already fitted), and
-    ``seconds``.
+    ``seconds``; with ``mattes`` also ``mattes`` (detector mattes written) and ``no_matte``
+    (pictures where MediaPipe finds nobody), an existing matte kept unless ``overwrite``.
     """
     import cv2
 
@@ -97,13 +144,26 @@ def fit_dataset(body, data_dir: str | Path, stride: int = 1, offset: int = 0, li
     if limit is not None:
         files = files[:limit]
     counts = {"examples": len(files), "fitted": 0, "converged": 0, "failed": 0, "skipped": 0}
+    if mattes:
+        from ..detect.people import detector_matte
+
+        counts.update(mattes=0, no_matte=0)
     t0 = time.perf_counter()
     for i, f in enumerate(files):
         out = fit_path(f)
+        ex = None
+        if mattes and (overwrite or not matte_path(f).exists()):
+            ex = load_example(f)
+            m = detector_matte(ex["image"])
+            if m is None:
+                counts["no_matte"] += 1
+            else:
+                _write_matte(matte_path(f), m)
+                counts["mattes"] += 1
         if out.exists() and not overwrite:
             counts["skipped"] += 1
         else:
-            ex = load_example(f)
+            ex = ex if ex is not None else load_example(f)
             img = cv2.resize(ex["image"], (CROP, CROP), interpolation=cv2.INTER_LINEAR)
             t = time.perf_counter()
             try:

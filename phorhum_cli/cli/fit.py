@@ -71,12 +71,15 @@ def fit_dataset(
     limit: Optional[int] = typer.Option(None, "--limit", "-n", min=1, help="Fit at most N examples."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Refit examples that already have a fit."),
+    mattes: bool = typer.Option(False, "--mattes", help="Also store MediaPipe's matte of each picture (ex-*.matte.png), for training on detector mattes (`--set detector_matte_share=0.5`)."),
 ) -> None:
     """Fit the body to a generated dataset's own pictures, as `reconstruct` fits a photo.
 
     Writes shard-*/ex-*.fit.json beside each example (skipping those already fitted, so an
     interrupted run resumes). Training around fitted bodies (`--set fitted_body_share=0.5`)
-    uses these instead of the perturbed true body for that share of its draws.
+    uses these instead of the perturbed true body for that share of its draws; with `--mattes`,
+    training on detector mattes (`--set detector_matte_share=0.5`) mattes that share of its
+    inputs with MediaPipe's segmentation instead of the render's exact mask.
     """
     import logging
 
@@ -88,6 +91,8 @@ def fit_dataset(
     logging.getLogger("absl").setLevel(logging.ERROR)
     body = get_body(resolve_device(device))
     with progress_callback() as cb:
-        counts = run_fits(body, data, stride=stride, offset=offset, limit=limit, overwrite=overwrite, progress=cb)
+        counts = run_fits(body, data, stride=stride, offset=offset, limit=limit, overwrite=overwrite, progress=cb,
+                          mattes=mattes)
+    extra = f", {counts['mattes']} mattes written ({counts['no_matte']} pictures without a person)" if mattes else ""
     console.print(f"{data}: {counts['fitted']} fitted ({counts['converged']} converged), {counts['failed']} without "
-                  f"landmarks, {counts['skipped']} already fitted, of {counts['examples']} ({counts['seconds']:.0f} s)")
+                  f"landmarks, {counts['skipped']} already fitted, of {counts['examples']}{extra} ({counts['seconds']:.0f} s)")

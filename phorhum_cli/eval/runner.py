@@ -223,16 +223,13 @@ def example_matte(ex: Example, how: str = "true") -> np.ndarray:
         return ex.mask.astype(np.float32)
     if how != "detector":
         raise ConfigError(f"matte {how!r} must be one of {', '.join(MATTES)}")
-    import cv2
+    from ..detect.people import detector_matte
 
-    from ..detect.people import detect_people
-
-    R = ex.image.shape[0]
-    people = detect_people(cv2.resize(ex.image, (512, 512), interpolation=cv2.INTER_LINEAR))
-    if not people or people[0].mask is None:
+    matte = detector_matte(ex.image)
+    if matte is None:
         log.warning("%s: the detector finds nobody; its matte is empty", ex.name)
-        return np.zeros((R, R), np.float32)
-    return np.clip(cv2.resize(people[0].mask, (R, R), interpolation=cv2.INTER_AREA), 0.0, 1.0).astype(np.float32)
+        return np.zeros(ex.image.shape[:2], np.float32)
+    return matte
 
 
 def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",

@@ -49,6 +49,12 @@ class TrainConfig:
     ``phorhum fit-dataset`` stored a converged one (``ex-*.fit.json``: the fitter run on the
     example's own picture, as ``reconstruct`` runs it on a photo), so the network also learns the
     fitter's real, picture-dependent errors. Examples without a fit keep the perturbed true body."""
+    detector_matte_share: float = 0.0
+    """Matted models: share of the draws whose input is matted with MediaPipe's soft matte of the
+    example's picture (``phorhum fit-dataset --mattes``: ``ex-*.matte.png``, found as
+    ``reconstruct`` finds a photo's) instead of the render's exact mask, so the network also
+    sees what a photo's matte does: a hand or a shoe cut off, a rim of background. Examples
+    without a stored matte keep the exact mask."""
     augment: float = 0.0
     """Probability that an example's network input is degraded the way real photos differ from
     the renders (train.data.augment_input: soft / eroded / dilated matte edge, blur, sensor
@@ -144,6 +150,8 @@ class TrainConfig:
         _check(0.0 <= self.augment <= 1.0, f"augment {self.augment} must be a probability in [0, 1]")
         _check(0.0 <= self.fitted_body_share <= 1.0,
                f"fitted_body_share {self.fitted_body_share} must be a probability in [0, 1]")
+        _check(0.0 <= self.detector_matte_share <= 1.0,
+               f"detector_matte_share {self.detector_matte_share} must be a probability in [0, 1]")
         _check(self.amp in ("bf16", "fp16", "off"), f"amp {self.amp!r} must be bf16, fp16 or off")
         _check(self.checkpoint_every >= 1, "checkpoint_every must be >= 1 (use --checkpoint-every)")
         _check(self.keep_every >= 0 and self.val_every >= 0, "keep_every and val_every must be >= 0")

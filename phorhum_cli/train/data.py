@@ -95,6 +95,17 @@ class SynthTrainDataset(Dataset):
                 raise KeyError(f"missing arrays {missing}")
             out = {k: z[k] for k in REQUIRED}
             out["depth_scale"] = np.float64(depth_scale(z["meta"] if "meta" in z.files else None))
+            if self.matte and self.cfg.detector_matte_share > 0:
+                from ..body.dataset_fits import read_matte
+                from ..errors import DatasetError
+
+                try:
+                    m = read_matte(self.paths[i], out["image"].shape[0])
+                except DatasetError as exc:  # a bad sidecar costs the matte, not the example
+                    log.warning("%s; matting with the exact mask", exc)
+                    m = None
+                if m is not None:
+                    out["detector_matte"] = m
             if self.bodies:
                 import json
 
@@ -148,8 +159,14 @@ class SynthTrainDataset(Dataset):
         if img.ndim != 3 or img.shape[2] != 3 or img.shape[1] != R:
             raise ValueError(f"image has shape {img.shape}, expected (R, R, 3)")
         out: dict[str, torch.Tensor] = {}
+        soft = None  # MediaPipe's matte of the picture instead of the exact mask (detector_matte_share)
+        if self.matte and cfg.detector_matte_share > 0 and aug_rng is not None and "detector_matte" in z \
+                and aug_rng.random() < cfg.detector_matte_share:  # drawn only with a share: other runs keep their stream
+            soft = z["detector_matte"]
         if cfg.augment > 0 and aug_rng is not None and aug_rng.random() < cfg.augment:
-            img = augment_input(img, z["mask"], aug_rng, matte=self.matte)
+            img = augment_input(img, z["mask"], aug_rng, matte=self.matte, soft_matte=soft)
+        elif soft is not None:
+            img = (img * soft[..., None] + 255.0 * (1.0 - soft[..., None])).astype(np.uint8)
         elif self.matte:  # the network's input convention (ModelConfig.input_matte): white background
             img = matte_image(img, z["mask"])
         out["image"] = f32(_resize_area(img, self.image_size)).permute(2, 0, 1) / 255.0
@@ -303,7 +320,7 @@ def matte_image(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def augment_input(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
-                  matte: bool = True) -> np.ndarray:
+                  matte: bool = True, soft_matte: np.ndarray | None = None) -> np.ndarray:
     """Degrade a rendered network input the way a real photo differs from it.
 
     image (R, R, 3) uint8, mask (R, R) -> (R, R, 3) uint8. Renders are sharp, noise-free and
@@ -313,6 +330,8 @@ def augment_input(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
     render and feathered (sigma 0-1.5 px), Gaussian blur (sigma 0-1.2 px), sensor noise
     (sigma 0-4 levels), JPEG quality 35-95, per-channel gain 0.92-1.08 and gamma 0.9-1.1.
     The matte stays a matte (white outside), so the network's input convention holds.
+    ``soft_matte`` (R, R) in [0, 1]: a detector's matte, used as it is instead of the degraded
+    mask (it has a real matte's errors already).
     """
     import cv2
 
@@ -335,6 +354,9 @@ def augment_input(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
             img = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1]
     if not matte:
         return np.ascontiguousarray(img)
+    if soft_matte is not None:
+        a = np.clip(np.asarray(soft_matte, np.float32), 0, 1)[..., None]
+        return (img * a + 255.0 * (1 - a)).astype(np.uint8)
     a = mask.astype(np.uint8)
     shift = int(round(float(rng.uniform(-2.0, 2.0)) * px))
     if shift:

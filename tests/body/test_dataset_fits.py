@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from phorhum_cli.body.dataset_fits import FIT_FORMAT, fit_dataset, fit_path, read_fit
+from phorhum_cli.body.dataset_fits import (FIT_FORMAT, _write_matte, fit_dataset, fit_path, matte_path, read_fit,
+                                           read_matte)
 from phorhum_cli.body.model import ANNY_TO_CAMERA, PHENOTYPES, get_body
 from phorhum_cli.body.params import BodyParams
 from phorhum_cli.errors import DatasetError
@@ -130,3 +131,40 @@ def test_unwritable_dataset_is_a_one_line_error(sphere_data, tmp_path, monkeypat
     with pytest.raises(OutputError, match="make the dataset folder writable"):
         dataset_fits._write_json(d / "shard-0000" / "ex-000000.fit.json", {"format": FIT_FORMAT})
     assert not list(d.glob("shard-*/*.fit.json"))
+
+
+def test_training_mattes_its_share_of_inputs_with_the_stored_detector_matte(body_data):
+    """share 1: an example with a stored matte is matted with it (a matte that cuts the lower
+    half off leaves that half white), nothing else of the draw changes; an example without one,
+    and share 0, keep the exact mask; a broken matte file costs the matte, not the example."""
+    d, files = body_data
+    cfg = TrainConfig.tiny()
+    with np.load(files[0]) as z:
+        R, mask = z["image"].shape[0], z["mask"].astype(bool)
+    cut = mask.astype(np.float32)
+    cut[R // 2:] = 0.0  # the detector missed the lower half
+    _write_matte(matte_path(files[0]), cut)
+    assert np.array_equal(read_matte(files[0], R), cut)
+    plain = SynthTrainDataset(d, cfg, R, matte=True, bodies=True)
+    share = SynthTrainDataset(d, cfg.replace(detector_matte_share=1.0), R, matte=True, bodies=True)
+    a, b = plain[(3, 0)], share[(3, 0)]
+    lower = torch.from_numpy(mask[R // 2:])
+    assert (a["image"][:, R // 2:][:, lower] < 0.99).any()  # the exact mask keeps the lower half
+    assert torch.all(b["image"][:, R // 2:][:, lower] == 1.0)  # white where the detector saw nobody
+    assert torch.equal(a["image"][:, :R // 2], b["image"][:, :R // 2])
+    for k in ("surface_points", "near_points", "uniform_points", "body"):
+        assert (a[k] == b[k]) if isinstance(a[k], str) else torch.equal(a[k], b[k]), k
+    assert torch.equal(plain[(3, 1)]["image"], share[(3, 1)]["image"])  # no matte stored for example 1
+    matte_path(files[0]).write_bytes(b"not a png")
+    with pytest.raises(DatasetError, match="ex-000000.matte.png"):
+        read_matte(files[0], R)
+    assert torch.equal(share[(3, 0)]["image"], a["image"])
+
+
+def test_fit_dataset_writes_no_matte_where_nobody_is_found(sphere_data, tmp_path):
+    """--mattes on pictures without a person: no matte file, counted as such."""
+    d = tmp_path / "data"
+    shutil.copytree(sphere_data, d)
+    counts = fit_dataset(get_body("cpu"), d, stride=2, mattes=True)
+    assert counts["mattes"] == 0 and counts["no_matte"] == 2
+    assert not list(d.glob("shard-*/*.matte.png"))
