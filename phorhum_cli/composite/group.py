@@ -225,15 +225,23 @@ class GroupPicture:
     layout: GroupLayout
     meshes: list
     """Per subject (vertices, faces, shaded colours) in the world frame."""
+    greyscale: bool = False
+    """The subjects were rendered in greys (a black-and-white scene, :func:`compose`)."""
 
 
 def compose(scene_rgb: np.ndarray, subjects: list[Subject], model, code: np.ndarray,
             layout: GroupLayout | None = None, device="cpu", backend: str = "auto",
-            gain: float = 1.0) -> GroupPicture:
+            gain: float = 1.0, greyscale: bool | None = None) -> GroupPicture:
     """Re-shade every subject with ``code`` (its shading times ``gain``, the light's exposure),
-    place, render and alpha-over onto the scene."""
+    place, render and alpha-over onto the scene.
+
+    ``greyscale``: render the subjects in greys (their shaded colours' luminance), as they
+    would appear in a black-and-white photo; None: when the scene itself is greyscale
+    (``texture.photo_albedo.is_greyscale``), so people composited into a black-and-white
+    photo are black and white too."""
     from ..light.relight import relight_colours
     from ..render.gl import Pinhole, render_layers
+    from ..texture.photo_albedo import is_greyscale, neutral
 
     H, W = scene_rgb.shape[:2]
     if min(H, W) < MIN_SCENE_SIDE:
@@ -242,11 +250,13 @@ def compose(scene_rgb: np.ndarray, subjects: list[Subject], model, code: np.ndar
     if not subjects:
         raise ConfigError("composite needs at least one subject")
     layout = layout or auto_layout(subjects, W, H)
+    if greyscale is None:
+        greyscale = is_greyscale(scene_rgb.astype(np.float32) / 255.0, None)
     meshes = []
     for s, p in zip(subjects, layout.placements):
         v, n = place(s, p, layout.ground)
         _, shaded = relight_colours(model, s.albedo, n, code, device, gain)
-        meshes.append((v, s.faces, shaded))
+        meshes.append((v, s.faces, neutral(shaded) if greyscale else shaded))
     cam = Pinhole(W, H, layout.focal_ndc * H / 2.0)
     lay = render_layers(meshes, cam, backend=backend)
     shadow = contact_shadows(subjects, layout, W, H)
@@ -257,7 +267,8 @@ def compose(scene_rgb: np.ndarray, subjects: list[Subject], model, code: np.ndar
     for k in range(len(subjects)):
         a = (lay.ids == k).astype(np.float32)[..., None]
         layers.append(np.concatenate([lay.layer_colors[k] * a, a], -1))
-    return GroupPicture(image=image, layers=layers, shadow=shadow, layout=layout, meshes=meshes)
+    return GroupPicture(image=image, layers=layers, shadow=shadow, layout=layout, meshes=meshes,
+                        greyscale=bool(greyscale))
 
 
 def scene_glb(pic: GroupPicture, names: list[str]) -> bytes:

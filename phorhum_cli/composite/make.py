@@ -129,6 +129,7 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
                                                    "light_from": kind,
                                                    "albedo": [_albedo_of(d, albedo) for d in order],
                                                    "code": [float(c) for c in code],
+                                                   "greyscale_scene": pic.greyscale,
                                                    "exposure": exposure_record})
     finally:
         if work is not None:

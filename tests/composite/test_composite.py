@@ -71,6 +71,29 @@ def test_subject_pixels_where_alpha_scene_elsewhere(two, tmp_path, backend):
     assert len(glb.geometry) == 3  # two subjects and the ground
 
 
+def test_people_in_a_black_and_white_scene_are_black_and_white(two, tmp_path):
+    """A greyscale scene: the subjects come out in greys (the luminance of their relit colours),
+    the record says so; in the colour scene the same subjects keep their colour."""
+    from phorhum_cli.composite import make_group_picture
+    from phorhum_cli.io.images import save_png
+
+    root, a, b, scene = two
+    grey = tmp_path / "grey.png"
+    save_png(grey, np.repeat(_png(scene)[..., :1], 3, axis=-1).astype(np.uint8))
+    colour = make_group_picture(scene, [a], tmp_path / "colour.png", device="cpu", backend="raycast")
+    bw = make_group_picture(grey, [a], tmp_path / "bw.png", device="cpu", backend="raycast")
+    lc, lg = _png(colour["layer0"]), _png(bw["layer0"])
+    on_c, on_g = lc[..., 3] == 255, lg[..., 3] == 255
+    assert np.array_equal(on_c, on_g) and on_g.sum() > 200
+    spread = lambda px: px[:, :3].max(1) - px[:, :3].min(1)  # noqa: E731
+    assert spread(lc[on_c]).mean() > 3  # the subject's own (faint) colours
+    assert spread(lg[on_g]).max() <= 1 and spread(_png(bw["image"])[on_g]).max() <= 1
+    y = lc[on_c][:, :3] @ np.array([0.2126, 0.7152, 0.0722])
+    assert np.abs(lg[on_g][:, 0] - y).max() <= 2  # the same light, its luminance
+    assert json.loads(bw["record"].read_text())["greyscale_scene"] is True
+    assert json.loads(colour["record"].read_text())["greyscale_scene"] is False
+
+
 def test_layout_file_moves_and_scales(two, tmp_path):
     from phorhum_cli.composite import make_group_picture
 
