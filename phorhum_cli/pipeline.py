@@ -275,6 +275,23 @@ LIGHT_FROM = ("auto", "person", "scene")
 """Values of ``--light-from``: where in a photo its light is read (:func:`photo_light`)."""
 
 
+SMALL_PERSON_PX = 128
+"""A person shorter than this in the photo (pixels of the detector's box) gets a warning: the
+shipped network reads a 128² crop in which a standing person is ~115 px tall, so a smaller one
+is upsampled (blurred) into it, and the photo albedo holds no more detail than that."""
+
+
+def small_person_warning(crop_info: dict | None) -> str | None:
+    """The warning for a person too small in the photo to reconstruct in detail, or None."""
+    if not crop_info or "box" not in crop_info:
+        return None
+    h = float(crop_info["box"][3]) - float(crop_info["box"][1])
+    if h >= SMALL_PERSON_PX:
+        return None
+    return (f"the person is only {h:.0f} px tall in the photo: the network reads them upsampled and their "
+            f"colours and details come out blurred; use a photo where they are at least {SMALL_PERSON_PX} px tall")
+
+
 def check_light_from(light_from: str) -> str:
     """``light_from`` if it is one of LIGHT_FROM, else ConfigError (before any work is done)."""
     from .errors import ConfigError
@@ -361,6 +378,10 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     body_field = None
     fallback = False
     warnings: list[str] = []  # also in result.json: what the user should know about this result
+    small = small_person_warning(crop_info)
+    if small is not None:
+        warnings.append(small)
+        log.warning("%s: %s", image_path, small)
     if model.cfg.prior == "body":  # fit the Anny body first: the network reconstructs around it
         from .body.field import body_sdf
         from .body.model import get_body

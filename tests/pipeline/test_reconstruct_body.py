@@ -120,6 +120,26 @@ def test_half_body_photo_warns_that_legs_are_guessed(body_ckpt, tmp_path, caplog
     assert "guessed" in caplog.text
 
 
+def test_small_person_warns_that_detail_is_lost(body_ckpt, tmp_path, caplog):
+    """The example photo at 96 px: the person is ~85 px tall, under the network's 128² crop, so
+    the result says the details come out blurred (stderr and result.json), and still
+    reconstructs; at its own 512 px there is no such warning (test_residual_off_gives_the_body)."""
+    from PIL import Image
+
+    from phorhum_cli.pipeline import SMALL_PERSON_PX, reconstruct, small_person_warning
+
+    small = tmp_path / "small.png"
+    Image.open(PHOTO).convert("RGB").resize((96, 96), Image.LANCZOS).save(small)
+    rec = reconstruct(small, tmp_path / "out", checkpoint=body_ckpt, resolution=32)
+    tall = [w for w in rec["warnings"] if "px tall" in w]
+    assert len(tall) == 1 and f"at least {SMALL_PERSON_PX} px" in tall[0]
+    h = rec["crop"]["box"][3] - rec["crop"]["box"][1]
+    assert 60 < h < SMALL_PERSON_PX and f"only {h:.0f} px tall" in tall[0]
+    assert "px tall" in caplog.text
+    assert small_person_warning({"box": [0, 10, 50, 10 + SMALL_PERSON_PX]}) is None
+    assert small_person_warning(None) is None
+
+
 def test_failed_fit_without_fallback_stops(body_ckpt, tmp_path, failing_fit, monkeypatch):
     from phorhum_cli.io import checkpoints
     from phorhum_cli.pipeline import reconstruct
