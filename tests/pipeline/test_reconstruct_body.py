@@ -121,7 +121,7 @@ def test_half_body_photo_warns_that_legs_are_guessed(body_ckpt, tmp_path, caplog
 
 
 def test_small_person_warns_that_detail_is_lost(body_ckpt, tmp_path, caplog):
-    """The example photo at 96 px: the person is ~85 px tall, under the network's 128² crop, so
+    """The example photo at 96 px: the person is 83 px tall, under the network's 128² crop, so
     the result says the details come out blurred (stderr and result.json), and still
     reconstructs; at its own 512 px there is no such warning (test_residual_off_gives_the_body)."""
     from PIL import Image
