@@ -71,17 +71,8 @@ def _write_matte(path: Path, matte) -> None:
     import cv2
     import numpy as np
 
-    from ..errors import OutputError
-    from ..io.atomic import mkstemp
-
-    ok, buf = cv2.imencode(".png", (np.clip(matte, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8))
-    try:
-        fd, tmp = mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(buf.tobytes())
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise OutputError(f"cannot write {path} ({exc.strerror or exc}); make the dataset folder writable") from None
+    _, buf = cv2.imencode(".png", (np.clip(matte, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8))
+    _write_bytes(path, buf.tobytes())
 
 
 def read_fit(example: str | Path) -> BodyParams | None:
@@ -104,13 +95,19 @@ def read_fit(example: str | Path) -> BodyParams | None:
 
 def _write_json(path: Path, rec: dict) -> None:
     """Write ``rec`` to ``path`` atomically (a temporary file beside it, then renamed)."""
+    _write_bytes(path, json.dumps(rec, indent=1).encode())
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (a temporary file beside it, then renamed): the
+    fits and mattes stored beside a dataset's examples."""
     from ..errors import OutputError
     from ..io.atomic import mkstemp
 
     try:
         fd, tmp = mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "w") as fh:
-            json.dump(rec, fh, indent=1)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
         os.replace(tmp, path)
     except OSError as exc:
         raise OutputError(f"cannot write {path} ({exc.strerror or exc}); the fits are stored beside the "

@@ -166,7 +166,7 @@ class SynthTrainDataset(Dataset):
         if cfg.augment > 0 and aug_rng is not None and aug_rng.random() < cfg.augment:
             img = augment_input(img, z["mask"], aug_rng, matte=self.matte, soft_matte=soft)
         elif soft is not None:
-            img = (img * soft[..., None] + 255.0 * (1.0 - soft[..., None])).astype(np.uint8)
+            img = matte_soft(img, soft)
         elif self.matte:  # the network's input convention (ModelConfig.input_matte): white background
             img = matte_image(img, z["mask"])
         out["image"] = f32(_resize_area(img, self.image_size)).permute(2, 0, 1) / 255.0
@@ -319,6 +319,13 @@ def matte_image(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.where(mask.astype(bool)[..., None], image, np.uint8(255))
 
 
+def matte_soft(image: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """(H, W, 3) image over white with a soft matte alpha (H, W) in [0, 1] -> uint8, as
+    detect.crop blends a photo (``image * a + white * (1 - a)``)."""
+    a = np.clip(np.asarray(alpha, np.float32), 0, 1)[..., None]
+    return (np.asarray(image, np.float32) * a + 255.0 * (1 - a)).astype(np.uint8)
+
+
 def augment_input(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
                   matte: bool = True, soft_matte: np.ndarray | None = None) -> np.ndarray:
     """Degrade a rendered network input the way a real photo differs from it.
@@ -355,8 +362,7 @@ def augment_input(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
     if not matte:
         return np.ascontiguousarray(img)
     if soft_matte is not None:
-        a = np.clip(np.asarray(soft_matte, np.float32), 0, 1)[..., None]
-        return (img * a + 255.0 * (1 - a)).astype(np.uint8)
+        return matte_soft(img, soft_matte)
     a = mask.astype(np.uint8)
     shift = int(round(float(rng.uniform(-2.0, 2.0)) * px))
     if shift:
