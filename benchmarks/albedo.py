@@ -28,7 +28,7 @@ from phorhum_cli.io.images import save_png  # noqa: E402
 from phorhum_cli.pipeline import Reconstruction  # noqa: E402
 from phorhum_cli.texture.photo_albedo import PhotoAlbedoConfig  # noqa: E402
 
-KEYS = ("front_psnr", "front_ssim", "back_psnr", "back_ssim", "front_union_psnr")
+KEYS = ("front_psnr", "front_ssim", "back_psnr", "back_ssim", "back_inter_psnr", "front_union_psnr")
 SOURCES = ("network", "photo", "truelight", "formula")
 LABELS = {"network": "network", "photo": "**photo**", "truelight": "photo, true light (diagnostic)",
           "formula": "I / s, true light and true normals (diagnostic)"}
@@ -46,6 +46,25 @@ def cached_reconstruction(path: Path, make) -> Reconstruction:
              shading=rec.shading, shaded=rec.shaded, code=rec.code, image=rec.image,
              timings=np.array(json.dumps(rec.timings)))
     return rec
+
+
+def cached_canonical(path: Path, ex, rec, how: str) -> np.ndarray | None:
+    """The body's rest-pose coordinates at ``rec``'s vertices (the body fitted to the picture,
+    or the true one), cached like the reconstruction; None where no body is found (the
+    body-free fallback, as ``reconstruct``)."""
+    from phorhum_cli.errors import NoPersonError
+    from phorhum_cli.eval.runner import example_body
+
+    if path.exists():
+        can = np.load(path)
+        return None if can.size == 0 else can
+    try:
+        can = example_body(ex, how).rest_coordinates(rec.vertices)
+    except NoPersonError:
+        can = np.zeros((0, 3), np.float32)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.save(path, can)
+    return None if can.size == 0 else can
 
 
 def main() -> None:
@@ -89,7 +108,9 @@ def main() -> None:
         # the facing that tells the back of the head from the face: the true body's (the fitter
         # finds the facing of all 60 fit-set people; the cached reconstructions keep no fit)
         forward = body_of_example(ex.meta).forward if "body" in ex.meta or "pose" in ex.meta else None
-        row, pics = score_albedo(rec, ex, cfg, true_sh9=sh9, forward=forward)
+        row, pics = score_albedo(rec, ex, cfg, true_sh9=sh9, forward=forward,
+                                 body_canonical=cached_canonical(out / "cache" / f"{ex.name}-canonical-{args.body}.npy",
+                                                                 ex, rec, args.body))
         row["score_s"] = time.perf_counter() - t
         row["reconstruct_s"] = t_rec
         rows.append(row)
@@ -104,6 +125,9 @@ def main() -> None:
         for k in KEYS:
             vals = [r[f"{src}_{k}"] for r in rows if f"{src}_{k}" in r and np.isfinite(r[f"{src}_{k}"])]
             mean[f"{src}_{k}"] = float(np.mean(vals)) if vals else None
+    for src in ("network", "photo"):
+        vals = [r[f"{src}_front_bestgain_psnr"] for r in rows if f"{src}_front_bestgain_psnr" in r]
+        mean[f"{src}_front_bestgain_psnr"] = float(np.mean(vals)) if vals else None
     mean["photo_weight_mean"] = float(np.mean([r["photo_weight_mean"] for r in rows if "photo_weight_mean" in r]))
     ck = args.checkpoint or str(DEFAULT_WEIGHTS.relative_to(Path(__file__).resolve().parents[1]))
     record = {"format": "phorhum-albedo-eval/1", "data": args.data, "stride": args.stride, "examples": len(rows),
@@ -112,18 +136,24 @@ def main() -> None:
               "notes": {"front_*": "seen pixels (camera ray hits the reconstruction, inside the true mask), "
                                    "albedo queried per pixel, against albedo_front",
                         "back_*": "vertex albedo of both meshes turned 180 degrees, union of the masks (runner convention)",
+                        "back_inter_psnr": "the same renders, only where both meshes are seen (the unseen side's colour)",
+                        "*_front_bestgain_psnr": "diagnostic: front (seen) after the one brightness gain that fits best",
                         "front_union_psnr": "vertex albedo render, union of the masks (runner's albedo_psnr)",
                         "truelight_*": "diagnostic: photo albedo with the true light's shading at the reconstructed normals",
                         "formula_*": "diagnostic: I / s with the true light at the true normals (the de-lighting formula alone)"}}
     (out / "results.json").write_text(json.dumps(record, indent=1, default=float))
     lines = [f"# Albedo: photo vs network ({len(rows)} examples of {args.data}, stride {args.stride}, "
              f"{Path(ck).name}, body {args.body})", "",
-             "| albedo | front PSNR (seen) | front SSIM (seen) | back PSNR | back SSIM | front PSNR (union, vertex) |",
-             "|---|---|---|---|---|---|"]
+             "| albedo | front PSNR (seen) | front SSIM (seen) | back PSNR | back SSIM | back PSNR (both seen) | front PSNR (union, vertex) |",
+             "|---|---|---|---|---|---|---|"]
     for src in SOURCES:
         vals = [mean[f"{src}_{k}"] for k in KEYS]
         lines.append(f"| {LABELS[src]} | " + " | ".join("–" if v is None else f"{v:.3f}" if "ssim" in k else f"{v:.2f}"
                                                 for k, v in zip(KEYS, vals)) + " |")
+    best = {s: mean[f"{s}_front_bestgain_psnr"] for s in ("network", "photo")}
+    lines += ["", "Front (seen) after the one brightness gain that fits each example best (diagnostic: the "
+              "albedo-times-light scale one photo cannot fix): "
+              + ", ".join(f"{s} " + ("–" if v is None else f"{v:.2f} dB") for s, v in best.items()) + "."]
     lines += ["", "| example | net front | photo front | net SSIM | photo SSIM | net back | photo back |",
               "|---|---|---|---|---|---|---|"]
     for r in rows:

@@ -15,7 +15,9 @@ from pathlib import Path
 import numpy as np
 
 
-def row(result_dir: Path, size: int = 400) -> np.ndarray:
+def row(result_dir: Path, size: int = 400, configs=None) -> np.ndarray:
+    """The input crop, then per PhotoAlbedoConfig of ``configs`` (default: the greyscale rule off,
+    then on) the albedo from the front and the back: (size, size * (1 + 2 len(configs)), 3) uint8."""
     from PIL import Image
 
     from phorhum_cli.light.code import rotate_about_vertical
@@ -26,8 +28,10 @@ def row(result_dir: Path, size: int = 400) -> np.ndarray:
     v, f = s["vertices"].astype(np.float64), s["faces"]
     centre = 0.5 * (v.min(0) + v.max(0))
     tiles = [np.asarray(Image.open(result_dir / "input.png").convert("RGB").resize((size, size)))]
-    for chroma in (0.0, PhotoAlbedoConfig.greyscale_chroma):
-        albedo = photo_albedo_of_result(result_dir, cfg=PhotoAlbedoConfig(greyscale_chroma=chroma)).vertex_albedo()
+    if configs is None:
+        configs = (PhotoAlbedoConfig(greyscale_chroma=0.0), PhotoAlbedoConfig())
+    for cfg in configs:
+        albedo = photo_albedo_of_result(result_dir, cfg=cfg).vertex_albedo()
         for ang in (0.0, 180.0):
             img, mask = render_mesh(rotate_about_vertical(v, ang, centre), f, albedo, size, size)
             img[~mask] = 1.0

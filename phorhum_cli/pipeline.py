@@ -462,15 +462,17 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         pool.shutdown(wait=False)  # the job still runs; its result (or error) is taken below
     from .texture.photo_albedo import attach_photo_albedo
 
+    body_canonical = None if body_field is None else body_field.rest_coordinates(rec.vertices)
     photo_parts = attach_photo_albedo(rec, image, None if crop_info is None else crop_info["transform"],
                                       None if crop_info is None else crop_mask, albedo,
-                                      forward=None if body_fit is None else body_fit.fit.params.forward)
+                                      forward=None if body_fit is None else body_fit.fit.params.forward,
+                                      body_canonical=body_canonical)
 
     with staged_dir(target) as tmp:
         files = {}
         save_png(tmp / "input.png", rec.image)
         files["input"] = "input.png"
-        from .texture.photo_albedo import MATTE_FILE, PHOTO_FILE
+        from .texture.photo_albedo import BODY_CANONICAL_KEY, MATTE_FILE, PHOTO_FILE
 
         save_png(tmp / PHOTO_FILE, photo_parts["photo"])
         files["photo"] = PHOTO_FILE
@@ -481,9 +483,10 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         write_mesh(tmp / f"mesh_albedo.{fmt}", up, rec.faces, rec.albedo)
         write_mesh(tmp / f"mesh_shaded.{fmt}", up, rec.faces, rec.shaded)
         files["mesh_albedo"], files["mesh_shaded"] = f"mesh_albedo.{fmt}", f"mesh_shaded.{fmt}"
+        extra = {} if body_canonical is None else {BODY_CANONICAL_KEY: body_canonical}
         np.savez(tmp / "surface.npz", vertices=rec.vertices, faces=rec.faces.astype(np.int32),
                  albedo=rec.albedo, normals=rec.normals, shading=rec.shading, code=rec.code,
-                 albedo_network=photo_parts["albedo_network"], albedo_photo=photo_parts["albedo_photo"])
+                 albedo_network=photo_parts["albedo_network"], albedo_photo=photo_parts["albedo_photo"], **extra)
         files["surface"] = "surface.npz"
         from .light import save_fitted_light  # code + SH9 fit of s(n, l), Y-up like the meshes
         save_fitted_light(tmp / "light.json", model, rec.code, dev, source=str(image_path), gain=1.0,

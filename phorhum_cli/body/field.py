@@ -123,6 +123,13 @@ class BodySDF:
         return (c.astype(np.float32), nrm.astype(np.float32), can.astype(np.float32),
                 np.where(hit, s, 1.0).astype(np.float32), hit)
 
+    def rest_coordinates(self, points: np.ndarray) -> np.ndarray:
+        """points (N, 3) -> (N, 3) float32: the rest-pose (canonical) coordinates of the body's
+        nearest point, NaN rows beyond ``max_dist`` (where the photo albedo matches colours on
+        the body: ``PhotoAlbedo(body_canonical=...)``)."""
+        _, _, can, _, hit = self.closest(points)
+        return np.where(hit[:, None], can, np.nan).astype(np.float32)
+
     def _query(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Warp's closest-point query: p (N, 3) float32 -> (face (N,) int32, -1 beyond max_dist;
         uv (N, 2) barycentric; sign (N,)). Warp runs CPU kernels on one thread, but releases the

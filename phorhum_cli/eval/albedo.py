@@ -7,6 +7,8 @@
   pixels, and PSNR / SSIM are taken over them.
 * **back**: the runner's convention (``back_albedo_*`` of :mod:`.runner`): both meshes turned
   180 degrees, vertex albedo rendered, compared inside the union of the two masks.
+* **back, intersection**: the same renders compared only where both meshes are seen, so the
+  score is the unseen side's colour, not the silhouettes' overlap.
 * **front, union**: the runner's ``albedo_*`` (vertex albedo render, union of the masks), for
   comparison with the evaluation tables.
 
@@ -46,11 +48,13 @@ def reconstruct_example(model, ex, resolution: int = 256, body: str = "fit", dev
 
 
 def score_albedo(rec, ex, cfg=None, true_sh9: np.ndarray | None = None,
-                 forward: np.ndarray | None = None) -> tuple[dict, dict]:
+                 forward: np.ndarray | None = None, body_canonical: np.ndarray | None = None) -> tuple[dict, dict]:
     """Score both albedo sources of the reconstruction ``rec`` of ``ex`` (runner.Example).
 
     ``forward`` (3,): the person's facing for the photo albedo's back-of-head rule (what the body
-    fit gives ``reconstruct``; None: the rule is off).
+    fit gives ``reconstruct``; None: the rule is off); ``body_canonical`` (V, 3): the fitted
+    body's rest-pose coordinates at the reconstruction's vertices (``BodySDF.rest_coordinates``;
+    None: colours matched in 3D).
 
     ``true_sh9`` (9, 3): the example's true light; adds two diagnostic rows of the front score:
     ``truelight`` (the photo albedo with the true light's shading at the reconstructed normals)
@@ -69,7 +73,7 @@ def score_albedo(rec, ex, cfg=None, true_sh9: np.ndarray | None = None,
     if len(rec.faces) == 0:
         return row, {}
     pa = PhotoAlbedo(rec.vertices, rec.faces, rec.normals, rec.shading, rec.albedo, ex.image,
-                     mask.astype(np.float32), cfg, forward=forward)
+                     mask.astype(np.float32), cfg, forward=forward, body_canonical=body_canonical)
     gt = ex.albedo_front.astype(np.float32) / 255.0
 
     # front, per pixel at the first hits
@@ -91,6 +95,13 @@ def score_albedo(rec, ex, cfg=None, true_sh9: np.ndarray | None = None,
     for name in ("network", "photo"):
         row[f"{name}_front_psnr"] = M.psnr(gt_seen, front[name], seen)
         row[f"{name}_front_ssim"] = M.ssim(gt_seen, front[name], seen)
+        # diagnostic: the same after the one brightness gain that fits best (least squares over
+        # the seen pixels): what is left once the albedo-times-light scale, which one photo
+        # cannot fix, is taken out
+        a, b = front[name][seen], gt_seen[seen]
+        gain = float((a * b).sum() / max(float((a * a).sum()), 1e-12))
+        row[f"{name}_front_bestgain_psnr"] = M.psnr(gt_seen, np.clip(front[name] * gain, 0.0, 1.0), seen)
+        row[f"{name}_front_bestgain"] = gain
     if true_sh9 is not None:
         from ..render import sh as SH
         from ..texture.photo_albedo import delight
@@ -128,6 +139,7 @@ def score_albedo(rec, ex, cfg=None, true_sh9: np.ndarray | None = None,
         union = gt_back_mask | m
         row[f"{name}_back_psnr"] = M.psnr(gt_back, img, union)
         row[f"{name}_back_ssim"] = M.ssim(gt_back, img, union)
+        row[f"{name}_back_inter_psnr"] = M.psnr(gt_back, img, gt_back_mask & m)
         fimg, fm = render_mesh(rec.vertices, rec.faces, va, R, R)
         fimg[~fm] = 0.0
         fu = mask | fm

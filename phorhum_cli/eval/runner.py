@@ -280,8 +280,9 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
     if settings.albedo == "photo" and len(rec.faces):
         from ..texture.photo_albedo import attach_photo_albedo
 
-        attach_photo_albedo(rec, ex.image, None, matte, "photo",
-                            forward=getattr(kw.get("body"), "forward", None))
+        body = kw.get("body")
+        attach_photo_albedo(rec, ex.image, None, matte, "photo", forward=getattr(body, "forward", None),
+                            body_canonical=None if body is None else body.rest_coordinates(rec.vertices))
     gt_mesh = _mesh(ex.vertices, ex.faces)
     gt_normals = np.asarray(gt_mesh.vertex_normals, np.float32)
     gt_alb = ex.mesh_albedo.astype(np.float32) / 255.0

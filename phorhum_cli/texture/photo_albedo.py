@@ -66,6 +66,9 @@ PHOTO_FILE = "photo.png"
 """The photo in the crop's frame at its own resolution, written into every result folder."""
 MATTE_FILE = "photo_matte.png"
 """The detector's person matte in the same frame (absent without a segmentation)."""
+BODY_CANONICAL_KEY = "body_canonical"
+"""``surface.npz``'s per-vertex rest-pose coordinates of the fitted body (``PhotoAlbedo(body_canonical=...)``),
+absent without a body: ``bake`` rebuilds the same colour gains from it."""
 
 
 @dataclass(frozen=True)
@@ -112,6 +115,21 @@ class PhotoAlbedoConfig:
     (benchmarks/albedo.py --stride 5, cached reconstructions): front (seen) 17.47 -> 17.44 dB,
     back 9.65 -> 9.64, front union 13.52 -> 13.51 (0.5: 17.47 / 9.66 / 13.52): noise there,
     where most garments are one colour all round and the back's score is the silhouette's."""
+    body_match_depth: float = 0.25
+    """With the fitted body's rest-pose coordinates of every surface point (``PhotoAlbedo(
+    body_canonical=...)``), the colour gain and hue of a vertex are matched over the nearest
+    confidently seen vertices *in the body's rest frame*, its front-back axis scaled by this
+    factor, instead of in 3D: the unseen back of a garment takes the correction measured on its
+    front at the same height and side of the same body part, not the nearest seen surface (the
+    grazing sides, an arm). On ``examples/pifu_ryota.png`` the grey hoodie's back came out
+    two-tone along a diagonal (the 3D nearest seen vertices of its two halves were the two
+    sides, de-lit differently) and evens out with it; the generated test split
+    (benchmarks/albedo.py --stride 5, 20 examples, cached reconstructions, bodies fitted to the
+    pictures) does not move: front (seen) 17.45 -> 17.47 dB, back 9.70 -> 9.66 (union of masks)
+    and 14.43 -> 14.42 (where both are seen); 0: the front-back axis ignored (the same scores).
+    Vertices farther than the body field's reach from the body keep the 3D match."""
+    body_match: bool = True
+    """Match the colour gains in the body's rest frame when it is given (``body_match_depth``)."""
     back_of_head: float = 1.0
     """Share (0..1) of the unseen back of the head whose colour is the de-lit photo's over the
     top of the head as the photo sees it (``head_source_band``: hair, or the scalp of a bald
@@ -208,6 +226,8 @@ class PhotoAlbedoConfig:
             raise ConfigError(f"flatten_outside {self.flatten_outside} must be in (0, 1]")
         if self.flatten_edge < 0 or self.flatten_smooth < 0 or self.flatten_limit < 1.0 or self.flatten_reach <= 0:
             raise ConfigError("flatten_edge and flatten_smooth must be >= 0, flatten_limit >= 1, flatten_reach > 0")
+        if not 0.0 <= self.body_match_depth <= 10.0:
+            raise ConfigError(f"body_match_depth {self.body_match_depth} must be in [0, 10]")
         if not 0.0 <= self.network_colour_trust <= 1.0:
             raise ConfigError(f"network_colour_trust {self.network_colour_trust} must be in [0, 1]")
         if not 64 <= self.max_side <= 8192:
@@ -345,12 +365,16 @@ class PhotoAlbedo:
     (P, P, 3) uint8 or float in [0, 1] in the crop frame (:func:`crop_photo`), ``matte``
     (P, P) in [0, 1] or None; ``forward`` (3,): the way the person faces in the camera frame
     (the fitted body's, ``BodyParams.forward``), which tells the back of the head from the face
-    (``back_of_head``; None: that rule is off).
+    (``back_of_head``; None: that rule is off); ``body_canonical`` (V, 3): per vertex the
+    rest-pose coordinates of the nearest point of the fitted body
+    (``BodySDF.rest_coordinates``; NaN rows where the body is out of reach), which the colour gains are matched in
+    (``body_match_depth``; None: in 3D).
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, shading: np.ndarray,
                  network_albedo: np.ndarray, photo: np.ndarray, matte: np.ndarray | None = None,
-                 cfg: PhotoAlbedoConfig = PhotoAlbedoConfig(), forward: np.ndarray | None = None) -> None:
+                 cfg: PhotoAlbedoConfig = PhotoAlbedoConfig(), forward: np.ndarray | None = None,
+                 body_canonical: np.ndarray | None = None) -> None:
         from scipy.spatial import cKDTree
 
         from ..render.raycast import RayCaster
@@ -364,6 +388,9 @@ class PhotoAlbedo:
         for name, a in (("normals", normals), ("shading", shading), ("network_albedo", network_albedo)):
             if np.shape(a) != (V, 3):
                 raise ConfigError(f"{name} must be ({V}, 3) like the vertices, got {np.shape(a)}")
+        if body_canonical is not None and np.shape(body_canonical) != (V, 3):
+            raise ConfigError(f"body_canonical must be ({V}, 3) like the vertices, got {np.shape(body_canonical)}")
+        self.body_canonical = None if body_canonical is None else np.asarray(body_canonical, np.float32)
         self.normals = np.asarray(normals, np.float32)
         self.shading = np.asarray(shading, np.float32)
         self.network_albedo = np.clip(np.asarray(network_albedo, np.float32), 0.0, 1.0)
@@ -661,7 +688,8 @@ class PhotoAlbedo:
         """Per vertex colour gain (V, 3): the weighted log-mean of de-lit / network over the
         nearest confidently seen vertices (1 where nothing is seen); and their hue (V, 3): the
         weighted sum of de-lit colour over that of its luminance (luminance 1; grey where
-        nothing is seen)."""
+        nothing is seen). Nearest in the fitted body's rest frame where ``body_canonical``
+        places the vertex (``body_match_depth``), in 3D elsewhere."""
         from scipy.spatial import cKDTree
 
         cfg = self.cfg
@@ -671,24 +699,26 @@ class PhotoAlbedo:
             log.warning("photo albedo: no surface is confidently seen; the network albedo is used as is")
             return np.ones((V, 3), np.float32), np.ones((V, 3), np.float32)
         eps = 0.02
-        rho = np.log(delit[conf] + eps) - np.log(self.network_albedo[conf] + eps)  # (C, 3)
-        k = min(cfg.match_neighbours, len(conf))
-        tree, wc = cKDTree(self.vertices[conf]), w[conf]
+        rho = np.log(delit + eps) - np.log(self.network_albedo + eps)  # (V, 3)
         stride = max(1, V // cfg.gain_anchors) if cfg.gain_anchors else 1
-        anchors = self.vertices[::stride]
+        anchors = np.arange(0, V, stride)
         g = np.empty((len(anchors), 3), np.float32)
         hue = np.empty((len(anchors), 3), np.float32)
-        col = delit[conf]
-        step = max(1, 2_000_000 // k)  # bounded memory: (step, k) neighbours at a time
-        for i in range(0, len(anchors), step):
-            _, nb = tree.query(anchors[i:i + step], k=k, workers=-1)
-            nb = nb.reshape(-1, k)  # (n, k)
-            wt = wc[nb]  # (n, k)
-            g[i:i + step] = np.einsum("vk,vkc->vc", wt, rho[nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
-            csum = np.einsum("vk,vkc->vc", wt, col[nb])  # ratio of sums: steady for dark colours too
-            hue[i:i + step] = csum / np.maximum(csum @ LUMA, 1e-4)[:, None]
+        in_3d = np.ones(len(anchors), bool)
+        can = self.body_canonical
+        if can is not None and cfg.body_match:
+            placed = np.isfinite(can).all(1)
+            src = conf[placed[conf]]
+            if len(src) >= min(cfg.match_neighbours, len(conf)) // 2:  # enough of the seen side on the body
+                space = np.where(placed[:, None], can, 0.0) * np.array([1.0, cfg.body_match_depth, 1.0], np.float32)
+                sel = placed[anchors]  # rest frame: Anny's x across, y front-back, z up
+                g[sel], hue[sel] = self._neighbour_means(space, src, space[anchors[sel]], rho, delit, w)
+                in_3d = ~sel
+        if in_3d.any():
+            g[in_3d], hue[in_3d] = self._neighbour_means(self.vertices, conf, self.vertices[anchors[in_3d]], rho,
+                                                         delit, w)
         if stride > 1:  # log-gains and hues of the 4 nearest anchors, inverse-distance weighted
-            dist, nb = cKDTree(anchors).query(self.vertices, k=min(4, len(anchors)), workers=-1)
+            dist, nb = cKDTree(self.vertices[anchors]).query(self.vertices, k=min(4, len(anchors)), workers=-1)
             dist, nb = dist.reshape(V, -1), nb.reshape(V, -1)
             iw = 1.0 / np.maximum(dist, 1e-5)
             iw /= iw.sum(1, keepdims=True)
@@ -696,6 +726,26 @@ class PhotoAlbedo:
             hue = np.einsum("vk,vkc->vc", iw, hue[nb]).astype(np.float32)
         lim = np.log(cfg.gain_limit)
         return np.exp(np.clip(g, -lim, lim)).astype(np.float32), hue
+
+    def _neighbour_means(self, space: np.ndarray, src: np.ndarray, targets: np.ndarray, rho: np.ndarray,
+                         delit: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Over the ``match_neighbours`` vertices of ``src`` (indices) nearest each target (T, D)
+        in ``space`` (V, D), weighted by w: the mean log gain (T, 3) and the hue (T, 3)."""
+        from scipy.spatial import cKDTree
+
+        k = min(self.cfg.match_neighbours, len(src))
+        tree, wc, r, col = cKDTree(space[src]), w[src], rho[src], delit[src]
+        g = np.empty((len(targets), 3), np.float32)
+        hue = np.empty((len(targets), 3), np.float32)
+        step = max(1, 2_000_000 // k)  # bounded memory: (step, k) neighbours at a time
+        for i in range(0, len(targets), step):
+            _, nb = tree.query(targets[i:i + step], k=k, workers=-1)
+            nb = nb.reshape(-1, k)  # (n, k)
+            wt = wc[nb]  # (n, k)
+            g[i:i + step] = np.einsum("vk,vkc->vc", wt, r[nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
+            csum = np.einsum("vk,vkc->vc", wt, col[nb])  # ratio of sums: steady for dark colours too
+            hue[i:i + step] = csum / np.maximum(csum @ LUMA, 1e-4)[:, None]
+        return g, hue
 
     @staticmethod
     def _blend(delit: np.ndarray, w: np.ndarray, clipped: np.ndarray, matched: np.ndarray) -> np.ndarray:
@@ -754,12 +804,13 @@ def photo_albedo_of_result(result_dir: str | Path, surf: dict | None = None,
     if need:
         raise MeshError(f"{result_dir}/surface.npz lacks {', '.join(need)}; re-run `phorhum reconstruct`")
     net = surf.get("albedo_network", surf.get("albedo"))
+    can = surf.get(BODY_CANONICAL_KEY)  # absent in body-free results and older ones: 3D matching
     photo = load_image(result_dir / PHOTO_FILE)
     matte = None
     if (result_dir / MATTE_FILE).exists():
         matte = load_image(result_dir / MATTE_FILE)[..., 0].astype(np.float32) / 255.0
     return PhotoAlbedo(surf["vertices"], surf["faces"], surf["normals"], surf["shading"], net, photo, matte, cfg,
-                       forward=result_forward(result_dir))
+                       forward=result_forward(result_dir), body_canonical=can)
 
 
 def result_forward(result_dir: str | Path) -> np.ndarray | None:
@@ -796,13 +847,14 @@ def surface_albedo(surf: dict, albedo: str, where: str = "surface.npz") -> np.nd
 
 def attach_photo_albedo(rec, image: np.ndarray, transform: dict | None, mask: np.ndarray | None,
                         source: str = "photo", cfg: PhotoAlbedoConfig = PhotoAlbedoConfig(),
-                        forward: np.ndarray | None = None) -> dict:
+                        forward: np.ndarray | None = None, body_canonical: np.ndarray | None = None) -> dict:
     """Compute the photo albedo of a fresh :class:`~phorhum_cli.pipeline.Reconstruction` and, for
     ``source`` ``photo``, make it the reconstruction's albedo (``rec.albedo``, ``rec.shaded``).
 
     ``image`` (H, W, 3) uint8 is the full photo, ``transform`` the detector's crop transform
     (None: ``image`` is the pre-cropped input), ``mask`` the detector's matte in the crop,
-    ``forward`` the fitted body's facing (:class:`PhotoAlbedo`).
+    ``forward`` the fitted body's facing and ``body_canonical`` its rest-pose coordinates at the
+    vertices (:class:`PhotoAlbedo`).
     Returns what the result folder keeps: ``photo`` (P, P, 3) uint8, ``matte`` (P, P) float32 or
     None, ``albedo_network`` and ``albedo_photo`` (V, 3) float32; and ``photo_albedo``, the
     :class:`PhotoAlbedo` itself (the same one :func:`photo_albedo_of_result` rebuilds from those
@@ -814,7 +866,8 @@ def attach_photo_albedo(rec, image: np.ndarray, transform: dict | None, mask: np
     t = time.perf_counter()
     photo, matte = crop_photo(image, transform, mask, cfg.max_side)
     net = np.asarray(rec.albedo, np.float32)
-    pa = PhotoAlbedo(rec.vertices, rec.faces, rec.normals, rec.shading, net, photo, matte, cfg, forward=forward)
+    pa = PhotoAlbedo(rec.vertices, rec.faces, rec.normals, rec.shading, net, photo, matte, cfg, forward=forward,
+                     body_canonical=body_canonical)
     alb = pa.vertex_albedo()
     if source == "photo":
         rec.albedo = alb

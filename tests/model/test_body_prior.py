@@ -45,6 +45,20 @@ def test_body_features_are_a_sphere_sdf(sphere_body):
     assert float(sphere_body.features(far)[0, 0]) == pytest.approx(0.3)  # clamped, outside
 
 
+def test_rest_coordinates_of_the_nearest_body_point_and_nan_out_of_reach(sphere_body):
+    """The photo albedo's colour match reads the body's rest pose at each surface point: here the
+    sphere's own coordinates (canonical = centred vertices), radially projected onto it."""
+    g = np.random.default_rng(1)
+    d = g.normal(size=(300, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    near = CENTRE + d * g.uniform(0.3, 0.5, (300, 1))
+    rest = sphere_body.rest_coordinates(near)
+    assert rest.shape == (300, 3) and rest.dtype == np.float32
+    assert np.abs(rest - d * R).max() < 5e-3  # the nearest point's rest coordinates, within a facet
+    far = sphere_body.rest_coordinates(CENTRE + np.array([[0.0, 0.0, 0.9], [0.0, 0.75, 0.0]]))
+    assert np.isnan(far).all()  # beyond max_dist: no body point, no coordinates
+
+
 def test_ellipsoid_checkpoint_grows_into_body_prior(sphere_body):
     """--init from a body-free network: its albedo is kept exactly, its SDF starts as d_body."""
     torch.manual_seed(0)

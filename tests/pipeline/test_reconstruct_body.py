@@ -67,6 +67,11 @@ def test_residual_off_gives_the_body(body_ckpt, tmp_path, monkeypatch):
 
     assert result_forward(d) is not None
     assert np.abs(photo_albedo_of_result(d).vertex_albedo() - surf["albedo_photo"]).max() < 1e-6
+    # ... and its colours matched on the body: every vertex of the body's own surface placed in
+    # the body's rest frame (Anny's mean shape in the A-pose: z up, 1.6 m tall)
+    can = surf["body_canonical"]
+    assert can.shape == surf["vertices"].shape and np.isfinite(can).all()
+    assert 1.4 < np.ptp(can[:, 2]) < 1.8, np.ptp(can[:, 2])
 
     # reconstruct rigs the surface in a worker thread beside the photo albedo: its avatar.glb
     # holds the same geometry, skin and colours as rigging the finished folder afresh

@@ -444,7 +444,8 @@ def test_reconstructs_photo_albedo_is_the_one_bake_rebuilds_from_the_folder(tmp_
     from types import SimpleNamespace
 
     from phorhum_cli.io.images import save_png
-    from phorhum_cli.texture.photo_albedo import MATTE_FILE, PHOTO_FILE, attach_photo_albedo, photo_albedo_of_result
+    from phorhum_cli.texture.photo_albedo import (BODY_CANONICAL_KEY, MATTE_FILE, PHOTO_FILE, attach_photo_albedo,
+                                                  photo_albedo_of_result)
 
     v, f, n = sphere(0.5, 3)
     rng = np.random.default_rng(3)
@@ -458,7 +459,9 @@ def test_reconstructs_photo_albedo_is_the_one_bake_rebuilds_from_the_folder(tmp_
         rec.shaded = None
     jj, ii = np.meshgrid(np.arange(120), np.arange(120))
     mask = np.clip(1.3 - np.hypot(jj - 60, ii - 60) / 40.0, 0, 1).astype(np.float32)  # soft edge
-    parts = attach_photo_albedo(rec, photo, None, mask)
+    c = v - CENTRE  # the fitted body's rest-pose coordinates, kept in surface.npz
+    rest = np.stack([c[:, 0], c[:, 2], -c[:, 1]], 1).astype(np.float32)
+    parts = attach_photo_albedo(rec, photo, None, mask, body_canonical=rest)
     save_png(tmp_path / PHOTO_FILE, parts["photo"])
     save_png(tmp_path / MATTE_FILE, np.repeat(parts["matte"][..., None], 3, axis=-1))
     assert parts["photo_albedo"].greyscale == grey
@@ -466,7 +469,7 @@ def test_reconstructs_photo_albedo_is_the_one_bake_rebuilds_from_the_folder(tmp_
         assert np.ptp(rec.albedo, axis=1).max() == 0 and np.ptp(rec.shaded, axis=1).max() == 0
         assert np.array_equal(rec.shading, shading)
     surf = {"vertices": rec.vertices, "faces": f.astype(np.int32), "normals": n, "shading": rec.shading,
-            "albedo": parts["albedo_photo"], "albedo_network": parts["albedo_network"]}
+            "albedo": parts["albedo_photo"], "albedo_network": parts["albedo_network"], BODY_CANONICAL_KEY: rest}
     again = photo_albedo_of_result(tmp_path, surf)
     pts = v[rng.choice(len(v), 500)] + rng.normal(0, 0.003, (500, 3))
     assert np.array_equal(parts["photo_albedo"](pts), again(pts))
@@ -547,3 +550,38 @@ def test_flattening_removes_a_wrong_shading_and_keeps_the_albedo_edge():
         PhotoAlbedoConfig(flatten_limit=0.5)
     with pytest.raises(ConfigError):
         PhotoAlbedoConfig(flatten_outside=0.0)
+
+
+def test_unseen_back_is_matched_on_the_body_not_to_the_nearest_seen_side():
+    """A sphere whose front has a dark (0.1) vertical stripe on a light (0.6) ground, the network
+    a flat 0.4: given rest-pose coordinates (the sphere's own: across, front-back, up), the back
+    behind the stripe takes the stripe's correction and comes out dark, the back beside it light;
+    matched in 3D, the back's nearest seen vertices are the silhouette ring, light and dark
+    mixed, and the stripe is lost behind. Without coordinates the 3D match is unchanged."""
+    stripe = lambda p: np.where(np.abs(p[:, :1] - CENTRE[0]) < 0.15, 0.1, 0.6).repeat(3, 1)  # noqa: E731
+    photo, cov = render_photo(stripe)
+    v, f, n = sphere()
+    net = np.full((len(v), 3), 0.4, np.float32)
+    c = v - CENTRE
+    rest = np.stack([c[:, 0], c[:, 2], -c[:, 1]], 1).astype(np.float32)  # Anny's frame: x across, y depth, z up
+    cfg = PhotoAlbedoConfig(match_neighbours=32, greyscale_chroma=0.0, flatten_edge=0.0, light_refit=False)
+    in_3d = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, cfg)
+    on_body = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, cfg, body_canonical=rest)
+    off = PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, PhotoAlbedoConfig(
+        match_neighbours=32, greyscale_chroma=0.0, flatten_edge=0.0, light_refit=False, body_match=False),
+        body_canonical=rest)
+    back = (c[:, 2] > 0.35) & (np.abs(c[:, 1]) < 0.25)
+    behind, beside = back & (np.abs(c[:, 0]) < 0.06), back & (np.abs(c[:, 0]) > 0.25)
+    a3, ab = in_3d.vertex_albedo(), on_body.vertex_albedo()
+    assert (in_3d.vertex_weight[back] == 0).all()
+    assert np.abs(ab[behind] - 0.1).max() < 0.03, ab[behind].max()
+    assert np.abs(ab[beside] - 0.6).max() < 0.06, np.abs(ab[beside] - 0.6).max()
+    assert a3[behind].mean() > ab[behind].mean() + 0.1, a3[behind].mean()  # 0.27: the stripe lost behind in 3D
+    assert np.array_equal(off.vertex_albedo(), a3)
+    # rows out of the body's reach (NaN) keep the 3D match; a wrong shape is refused
+    far = rest.copy()
+    far[back] = np.nan
+    assert np.allclose(PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, cfg, body_canonical=far).vertex_albedo()[behind],
+                       a3[behind], atol=0.02)
+    with pytest.raises(ConfigError, match="body_canonical"):
+        PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, cfg, body_canonical=rest[:10])
