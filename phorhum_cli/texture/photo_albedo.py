@@ -128,6 +128,19 @@ class PhotoAlbedoConfig:
     pictures) does not move: front (seen) 17.45 -> 17.47 dB, back 9.70 -> 9.66 (union of masks)
     and 14.43 -> 14.42 (where both are seen); 0: the front-back axis ignored (the same scores).
     Vertices farther than the body field's reach from the body keep the 3D match."""
+    match_same_garment: float = 0.5
+    """The colour gain and seen hue of a vertex fade with how different the network's own albedo
+    is there from that of the seen vertices it is matched to: by exp(-(d / this)^2), d the
+    difference of their log luminances less ``match_garment_tolerance``. The network tells garments apart even where its colours
+    are off, and a pale leg it guessed below a dark jacket is not that jacket: Grace Hopper's
+    legs, below the frame of her portrait, came out lavender (the navy jacket's hue at the
+    network's pale luminance) and now keep the network's pale grey. Generated test split
+    (benchmarks/albedo.py --stride 5, 20 examples, cached reconstructions): front (seen) 17.47
+    -> 17.56 dB (better in 15), back where both meshes are seen 14.42 -> 14.51 (13), back over
+    the union of masks 9.66 -> 9.64 (10); 0.4: see the README. 0: off."""
+    match_garment_tolerance: float = 0.4
+    """Log-luminance difference (x1.5) that ``match_same_garment`` ignores: the network's own
+    blotches within one garment (the test sphere's +-30 %) keep the full match."""
     body_match: bool = True
     """Match the colour gains in the body's rest frame when it is given (``body_match_depth``)."""
     back_of_head: float = 1.0
@@ -226,6 +239,10 @@ class PhotoAlbedoConfig:
             raise ConfigError(f"flatten_outside {self.flatten_outside} must be in (0, 1]")
         if self.flatten_edge < 0 or self.flatten_smooth < 0 or self.flatten_limit < 1.0 or self.flatten_reach <= 0:
             raise ConfigError("flatten_edge and flatten_smooth must be >= 0, flatten_limit >= 1, flatten_reach > 0")
+        if self.match_garment_tolerance < 0:
+            raise ConfigError(f"match_garment_tolerance {self.match_garment_tolerance} must be >= 0")
+        if self.match_same_garment < 0:
+            raise ConfigError(f"match_same_garment {self.match_same_garment} must be >= 0 (0: off)")
         if not 0.0 <= self.body_match_depth <= 10.0:
             raise ConfigError(f"body_match_depth {self.body_match_depth} must be in [0, 10]")
         if not 0.0 <= self.network_colour_trust <= 1.0:
@@ -426,10 +443,11 @@ class PhotoAlbedo:
             self.shading = self.shading * self.flatten[:, None]
             delit, w, clipped = self._seen(self.vertices)
         self.vertex_weight = w
-        self.gain, self.hue = self._gains(delit, np.where(clipped, 0.0, w))
+        self.gain, self.hue, self.reach = self._gains(delit, np.where(clipped, 0.0, w))
         self.head_share, self.head_colour = self._head(delit, np.where(clipped, 0.0, w), forward)
         self._vertex_albedo = self._blend(delit, w, clipped, self._matched(self.network_albedo, self.gain, self.hue, w,
-                                                                           self.head_share, self.head_colour))
+                                                                           self.head_share, self.head_colour,
+                                                                           self.reach))
 
     # -- image-space weight: reconstructed silhouette and matte -------------------------------
     def _weight_map(self, matte) -> np.ndarray:
@@ -621,15 +639,17 @@ class PhotoAlbedo:
         return scale
 
     def _matched(self, net: np.ndarray, gain: np.ndarray, hue: np.ndarray, w: np.ndarray,
-                 head_share: np.ndarray | None = None, head_colour: np.ndarray | None = None) -> np.ndarray:
+                 head_share: np.ndarray | None = None, head_colour: np.ndarray | None = None,
+                 reach: np.ndarray | None = None) -> np.ndarray:
         """The network albedo (N, 3) colour-matched: times its gain, its hue moved toward the
-        seen neighbours' ``hue`` (luminance kept) by ``unseen_hue`` x (1 - w), w (N,) the photo's
-        weight there: fully where the photo sees nothing, not where it takes over anyway; then,
-        on the back of the head, toward ``head_colour`` (N, 3) by ``head_share`` (N,) x (1 - w)."""
+        seen neighbours' ``hue`` (luminance kept) by ``unseen_hue`` x (1 - w) x ``reach`` (N,)
+        (``match_same_garment``; the gain has it already), w (N,) the photo's weight there: fully where
+        the photo sees nothing, not where it takes over anyway; then, on the back of the head,
+        toward ``head_colour`` (N, 3) by ``head_share`` (N,) x (1 - w)."""
         m = net * gain
         unseen = (1.0 - np.clip(w, 0.0, 1.0))[:, None]
         if self.cfg.unseen_hue > 0:
-            s = self.cfg.unseen_hue * unseen
+            s = self.cfg.unseen_hue * unseen * (1.0 if reach is None else reach[:, None])
             m = (1.0 - s) * m + s * (m @ LUMA)[:, None] * hue
         if head_share is not None and head_share.any():
             s = head_share[:, None] * unseen
@@ -684,12 +704,13 @@ class PhotoAlbedo:
             colour[tgt] = np.einsum("nk,nkc->nc", wt, delit[source][nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
         return share, np.clip(colour, 0.0, 1.0)
 
-    def _gains(self, delit: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _gains(self, delit: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per vertex colour gain (V, 3): the weighted log-mean of de-lit / network over the
-        nearest confidently seen vertices (1 where nothing is seen); and their hue (V, 3): the
+        nearest confidently seen vertices (1 where nothing is seen); their hue (V, 3): the
         weighted sum of de-lit colour over that of its luminance (luminance 1; grey where
-        nothing is seen). Nearest in the fitted body's rest frame where ``body_canonical``
-        places the vertex (``body_match_depth``), in 3D elsewhere."""
+        nothing is seen); and how much of both applies (V,) in [0, 1] (``match_same_garment``;
+        the gain has it already). Nearest in the fitted body's rest frame where
+        ``body_canonical`` places the vertex (``body_match_depth``), in 3D elsewhere."""
         from scipy.spatial import cKDTree
 
         cfg = self.cfg
@@ -697,13 +718,15 @@ class PhotoAlbedo:
         V = len(self.vertices)
         if len(conf) == 0:
             log.warning("photo albedo: no surface is confidently seen; the network albedo is used as is")
-            return np.ones((V, 3), np.float32), np.ones((V, 3), np.float32)
+            return np.ones((V, 3), np.float32), np.ones((V, 3), np.float32), np.zeros(V, np.float32)
         eps = 0.02
         rho = np.log(delit + eps) - np.log(self.network_albedo + eps)  # (V, 3)
         stride = max(1, V // cfg.gain_anchors) if cfg.gain_anchors else 1
         anchors = np.arange(0, V, stride)
         g = np.empty((len(anchors), 3), np.float32)
         hue = np.empty((len(anchors), 3), np.float32)
+        src_luma = np.empty(len(anchors), np.float32)  # their network albedo's mean log luminance
+        net_luma = np.log(self.network_albedo @ LUMA + eps)  # (V,)
         in_3d = np.ones(len(anchors), bool)
         can = self.body_canonical
         if can is not None and cfg.body_match:
@@ -712,11 +735,17 @@ class PhotoAlbedo:
             if len(src) >= min(cfg.match_neighbours, len(conf)) // 2:  # enough of the seen side on the body
                 space = np.where(placed[:, None], can, 0.0) * np.array([1.0, cfg.body_match_depth, 1.0], np.float32)
                 sel = placed[anchors]  # rest frame: Anny's x across, y front-back, z up
-                g[sel], hue[sel] = self._neighbour_means(space, src, space[anchors[sel]], rho, delit, w)
+                g[sel], hue[sel], src_luma[sel] = self._neighbour_means(space, src, space[anchors[sel]], rho,
+                                                                        delit, w, net_luma)
                 in_3d = ~sel
         if in_3d.any():
-            g[in_3d], hue[in_3d] = self._neighbour_means(self.vertices, conf, self.vertices[anchors[in_3d]], rho,
-                                                         delit, w)
+            g[in_3d], hue[in_3d], src_luma[in_3d] = self._neighbour_means(
+                self.vertices, conf, self.vertices[anchors[in_3d]], rho, delit, w, net_luma)
+        reach = np.ones(len(anchors), np.float32)  # how much the match applies (match_same_garment)
+        if cfg.match_same_garment > 0:
+            d = np.maximum(np.abs(net_luma[anchors] - src_luma) - cfg.match_garment_tolerance, 0.0)
+            reach = np.exp(-(d / cfg.match_same_garment) ** 2).astype(np.float32)
+        g *= reach[:, None]  # log gain: 0 (no correction) on what the network makes another garment
         if stride > 1:  # log-gains and hues of the 4 nearest anchors, inverse-distance weighted
             dist, nb = cKDTree(self.vertices[anchors]).query(self.vertices, k=min(4, len(anchors)), workers=-1)
             dist, nb = dist.reshape(V, -1), nb.reshape(V, -1)
@@ -724,28 +753,34 @@ class PhotoAlbedo:
             iw /= iw.sum(1, keepdims=True)
             g = np.einsum("vk,vkc->vc", iw, g[nb]).astype(np.float32)
             hue = np.einsum("vk,vkc->vc", iw, hue[nb]).astype(np.float32)
+            reach = np.einsum("vk,vk->v", iw, reach[nb]).astype(np.float32)
         lim = np.log(cfg.gain_limit)
-        return np.exp(np.clip(g, -lim, lim)).astype(np.float32), hue
+        return np.exp(np.clip(g, -lim, lim)).astype(np.float32), hue, reach
 
     def _neighbour_means(self, space: np.ndarray, src: np.ndarray, targets: np.ndarray, rho: np.ndarray,
-                         delit: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                         delit: np.ndarray, w: np.ndarray, luma: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Over the ``match_neighbours`` vertices of ``src`` (indices) nearest each target (T, D)
-        in ``space`` (V, D), weighted by w: the mean log gain (T, 3) and the hue (T, 3)."""
+        in ``space`` (V, D), weighted by w: the mean log gain (T, 3), the hue (T, 3) and the mean
+        of ``luma`` (V,) (T,)."""
         from scipy.spatial import cKDTree
 
         k = min(self.cfg.match_neighbours, len(src))
         tree, wc, r, col = cKDTree(space[src]), w[src], rho[src], delit[src]
         g = np.empty((len(targets), 3), np.float32)
         hue = np.empty((len(targets), 3), np.float32)
+        lm = np.empty(len(targets), np.float32)
+        lum = luma[src]
         step = max(1, 2_000_000 // k)  # bounded memory: (step, k) neighbours at a time
         for i in range(0, len(targets), step):
             _, nb = tree.query(targets[i:i + step], k=k, workers=-1)
             nb = nb.reshape(-1, k)  # (n, k)
             wt = wc[nb]  # (n, k)
             g[i:i + step] = np.einsum("vk,vkc->vc", wt, r[nb]) / np.maximum(wt.sum(1, keepdims=True), 1e-8)
+            lm[i:i + step] = (wt * lum[nb]).sum(1) / np.maximum(wt.sum(1), 1e-8)
             csum = np.einsum("vk,vkc->vc", wt, col[nb])  # ratio of sums: steady for dark colours too
             hue[i:i + step] = csum / np.maximum(csum @ LUMA, 1e-4)[:, None]
-        return g, hue
+        return g, hue, lm
 
     @staticmethod
     def _blend(delit: np.ndarray, w: np.ndarray, clipped: np.ndarray, matched: np.ndarray) -> np.ndarray:
@@ -772,6 +807,7 @@ class PhotoAlbedo:
         iw /= iw.sum(1, keepdims=True)  # (N, k)
         gain = np.einsum("nk,nkc->nc", iw, self.gain[nb])
         hue = np.einsum("nk,nkc->nc", iw, self.hue[nb])
+        reach = np.einsum("nk,nk->n", iw, self.reach[nb])
         head_share = head_colour = None
         if self.head_share is not None:
             head_share = np.einsum("nk,nk->n", iw, self.head_share[nb])
@@ -781,7 +817,7 @@ class PhotoAlbedo:
         if self.greyscale and network_albedo is not None:
             net = neutral(net)
         delit, w, clipped = self._seen(p)
-        return self._blend(delit, w, clipped, self._matched(net, gain, hue, w, head_share, head_colour)), w
+        return self._blend(delit, w, clipped, self._matched(net, gain, hue, w, head_share, head_colour, reach)), w
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.query(points)[0]

@@ -585,3 +585,45 @@ def test_unseen_back_is_matched_on_the_body_not_to_the_nearest_seen_side():
                        a3[behind], atol=0.02)
     with pytest.raises(ConfigError, match="body_canonical"):
         PhotoAlbedo(v, f, n, lambert(n), net, photo, cov, cfg, body_canonical=rest[:10])
+
+
+def test_a_part_the_photo_never_shows_keeps_the_network_guess_not_the_nearest_garment():
+    """A tall capsule-like figure photographed from the top only (a portrait: its lower half below
+    the frame): a dark navy top (0.05, 0.06, 0.15) seen, below it legs the network guessed pale
+    (0.6). Matched as before, the pale legs took the navy's hue at their own luminance: a saturated
+    lavender-blue. With ``match_same_garment`` (the network's legs are far lighter than the top it
+    matched them to) they keep the network's pale grey; the unseen back of the top, which the
+    network made as dark as its front, still takes the top's colour."""
+    m = trimesh.creation.capsule(height=1.2, radius=0.25, count=[32, 32])
+    v = np.asarray(m.vertices)[:, [0, 2, 1]] * np.array([1.0, -1.0, 1.0]) + CENTRE  # long axis along y (down)
+    f = np.asarray(m.faces)
+    n = trimesh.Trimesh(v, f, process=False).vertex_normals.astype(np.float32)
+    y = v[:, 1] - CENTRE[1]
+    navy = np.array([0.05, 0.06, 0.15], np.float32)
+    top = y < 0.0
+    net = np.where(top[:, None], np.float32(0.08), np.float32(0.6)).repeat(3, 1).astype(np.float32)
+    R = 192
+    dirs = camera.ray_directions(R, R).reshape(-1, 3)
+    h = RayCaster(v, f).first_hits(np.zeros_like(dirs), dirs)
+    p = dirs[h.hit] * h.t[h.hit][:, None]
+    img = np.ones((R * R, 3), np.float32)
+    nn = trimesh.Trimesh(v, f, process=False).face_normals[h.face[h.hit]]
+    img[h.hit] = np.where((p[:, 1] - CENTRE[1] < 0.0)[:, None], navy, 0.6) * lambert(nn)
+    img = img.reshape(R, R, 3)
+    cov = h.hit.reshape(R, R).astype(np.float32)
+    frame = np.arange(R)[:, None] < R // 2  # the photo shows the upper half only
+    cov *= frame
+    img[~frame[:, 0]] = 1.0
+    base = PhotoAlbedoConfig(greyscale_chroma=0.0, flatten_edge=0.0, light_refit=False)
+    import dataclasses
+
+    old = PhotoAlbedo(v, f, n, lambert(n), net, img, cov, dataclasses.replace(base, match_same_garment=0.0))
+    now = PhotoAlbedo(v, f, n, lambert(n), net, img, cov, base)
+    legs = (y > 0.45) & (now.vertex_weight == 0)
+    a_old, a_now = old.vertex_albedo()[legs], now.vertex_albedo()[legs]
+    assert legs.sum() > 50
+    assert (a_old[:, 2] - a_old[:, 0]).mean() > 0.2, (a_old[:, 2] - a_old[:, 0]).mean()  # blue-lavender before
+    assert np.abs(a_now - 0.6).max() < 0.05, np.abs(a_now - 0.6).max()  # the network's pale grey now
+    back = top & (y < -0.3) & (v[:, 2] > CENTRE[2] + 0.1) & (now.vertex_weight == 0)
+    assert back.sum() > 20
+    assert np.abs(now.vertex_albedo()[back] - navy).max() < 0.03, now.vertex_albedo()[back].mean(0)
