@@ -131,13 +131,15 @@ class PhotoAlbedoConfig:
     match_same_garment: float = 0.5
     """The colour gain and seen hue of a vertex fade with how different the network's own albedo
     is there from that of the seen vertices it is matched to: by exp(-(d / this)^2), d the
-    difference of their log luminances less ``match_garment_tolerance``. The network tells garments apart even where its colours
-    are off, and a pale leg it guessed below a dark jacket is not that jacket: Grace Hopper's
-    legs, below the frame of her portrait, came out lavender (the navy jacket's hue at the
-    network's pale luminance) and now keep the network's pale grey. Generated test split
-    (benchmarks/albedo.py --stride 5, 20 examples, cached reconstructions): front (seen) 17.47
-    -> 17.56 dB (better in 15), back where both meshes are seen 14.42 -> 14.51 (13), back over
-    the union of masks 9.66 -> 9.64 (10); 0.4: see the README. 0: off."""
+    difference of their log luminances less ``match_garment_tolerance``. The network tells
+    garments apart even where its colours are off, and a pale leg it guessed below a dark jacket
+    is not that jacket: Grace Hopper's legs, below the frame of her portrait, came out lavender
+    (the navy jacket's hue at the network's pale luminance) and now keep the network's pale grey.
+    Generated test split (benchmarks/albedo.py --stride 5, 20 examples, cached reconstructions,
+    eval/albedo-same-garment/): front (seen) 17.47 -> 17.51 dB (better in 13, worse in 4), back
+    where both meshes are seen 14.42 -> 14.45 (11 / 6), back over the union of masks 9.66 ->
+    9.64 (9 / 8); without the tolerance (this 0.7) 17.56 / 14.51, but the network's blotches
+    within a garment then keep some of their hue. 0: off."""
     match_garment_tolerance: float = 0.4
     """Log-luminance difference (x1.5) that ``match_same_garment`` ignores: the network's own
     blotches within one garment (the test sphere's +-30 %) keep the full match."""
@@ -384,8 +386,8 @@ class PhotoAlbedo:
     (the fitted body's, ``BodyParams.forward``), which tells the back of the head from the face
     (``back_of_head``; None: that rule is off); ``body_canonical`` (V, 3): per vertex the
     rest-pose coordinates of the nearest point of the fitted body
-    (``BodySDF.rest_coordinates``; NaN rows where the body is out of reach), which the colour gains are matched in
-    (``body_match_depth``; None: in 3D).
+    (``BodySDF.rest_coordinates``; NaN rows where the body is out of reach), which the colour
+    gains are matched in (``body_match_depth``; None: in 3D).
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, shading: np.ndarray,
@@ -443,11 +445,11 @@ class PhotoAlbedo:
             self.shading = self.shading * self.flatten[:, None]
             delit, w, clipped = self._seen(self.vertices)
         self.vertex_weight = w
-        self.gain, self.hue, self.reach = self._gains(delit, np.where(clipped, 0.0, w))
+        self.gain, self.hue, self.match_share = self._gains(delit, np.where(clipped, 0.0, w))
         self.head_share, self.head_colour = self._head(delit, np.where(clipped, 0.0, w), forward)
         self._vertex_albedo = self._blend(delit, w, clipped, self._matched(self.network_albedo, self.gain, self.hue, w,
                                                                            self.head_share, self.head_colour,
-                                                                           self.reach))
+                                                                           self.match_share))
 
     # -- image-space weight: reconstructed silhouette and matte -------------------------------
     def _weight_map(self, matte) -> np.ndarray:
@@ -640,16 +642,16 @@ class PhotoAlbedo:
 
     def _matched(self, net: np.ndarray, gain: np.ndarray, hue: np.ndarray, w: np.ndarray,
                  head_share: np.ndarray | None = None, head_colour: np.ndarray | None = None,
-                 reach: np.ndarray | None = None) -> np.ndarray:
+                 share: np.ndarray | None = None) -> np.ndarray:
         """The network albedo (N, 3) colour-matched: times its gain, its hue moved toward the
-        seen neighbours' ``hue`` (luminance kept) by ``unseen_hue`` x (1 - w) x ``reach`` (N,)
+        seen neighbours' ``hue`` (luminance kept) by ``unseen_hue`` x (1 - w) x ``share`` (N,)
         (``match_same_garment``; the gain has it already), w (N,) the photo's weight there: fully where
         the photo sees nothing, not where it takes over anyway; then, on the back of the head,
         toward ``head_colour`` (N, 3) by ``head_share`` (N,) x (1 - w)."""
         m = net * gain
         unseen = (1.0 - np.clip(w, 0.0, 1.0))[:, None]
         if self.cfg.unseen_hue > 0:
-            s = self.cfg.unseen_hue * unseen * (1.0 if reach is None else reach[:, None])
+            s = self.cfg.unseen_hue * unseen * (1.0 if share is None else share[:, None])
             m = (1.0 - s) * m + s * (m @ LUMA)[:, None] * hue
         if head_share is not None and head_share.any():
             s = head_share[:, None] * unseen
@@ -741,11 +743,11 @@ class PhotoAlbedo:
         if in_3d.any():
             g[in_3d], hue[in_3d], src_luma[in_3d] = self._neighbour_means(
                 self.vertices, conf, self.vertices[anchors[in_3d]], rho, delit, w, net_luma)
-        reach = np.ones(len(anchors), np.float32)  # how much the match applies (match_same_garment)
+        share = np.ones(len(anchors), np.float32)  # how much the match applies (match_same_garment)
         if cfg.match_same_garment > 0:
             d = np.maximum(np.abs(net_luma[anchors] - src_luma) - cfg.match_garment_tolerance, 0.0)
-            reach = np.exp(-(d / cfg.match_same_garment) ** 2).astype(np.float32)
-        g *= reach[:, None]  # log gain: 0 (no correction) on what the network makes another garment
+            share = np.exp(-(d / cfg.match_same_garment) ** 2).astype(np.float32)
+        g *= share[:, None]  # log gain: 0 (no correction) on what the network makes another garment
         if stride > 1:  # log-gains and hues of the 4 nearest anchors, inverse-distance weighted
             dist, nb = cKDTree(self.vertices[anchors]).query(self.vertices, k=min(4, len(anchors)), workers=-1)
             dist, nb = dist.reshape(V, -1), nb.reshape(V, -1)
@@ -753,9 +755,9 @@ class PhotoAlbedo:
             iw /= iw.sum(1, keepdims=True)
             g = np.einsum("vk,vkc->vc", iw, g[nb]).astype(np.float32)
             hue = np.einsum("vk,vkc->vc", iw, hue[nb]).astype(np.float32)
-            reach = np.einsum("vk,vk->v", iw, reach[nb]).astype(np.float32)
+            share = np.einsum("vk,vk->v", iw, share[nb]).astype(np.float32)
         lim = np.log(cfg.gain_limit)
-        return np.exp(np.clip(g, -lim, lim)).astype(np.float32), hue, reach
+        return np.exp(np.clip(g, -lim, lim)).astype(np.float32), hue, share
 
     def _neighbour_means(self, space: np.ndarray, src: np.ndarray, targets: np.ndarray, rho: np.ndarray,
                          delit: np.ndarray, w: np.ndarray, luma: np.ndarray
@@ -807,7 +809,7 @@ class PhotoAlbedo:
         iw /= iw.sum(1, keepdims=True)  # (N, k)
         gain = np.einsum("nk,nkc->nc", iw, self.gain[nb])
         hue = np.einsum("nk,nkc->nc", iw, self.hue[nb])
-        reach = np.einsum("nk,nk->n", iw, self.reach[nb])
+        share = np.einsum("nk,nk->n", iw, self.match_share[nb])
         head_share = head_colour = None
         if self.head_share is not None:
             head_share = np.einsum("nk,nk->n", iw, self.head_share[nb])
@@ -817,7 +819,7 @@ class PhotoAlbedo:
         if self.greyscale and network_albedo is not None:
             net = neutral(net)
         delit, w, clipped = self._seen(p)
-        return self._blend(delit, w, clipped, self._matched(net, gain, hue, w, head_share, head_colour, reach)), w
+        return self._blend(delit, w, clipped, self._matched(net, gain, hue, w, head_share, head_colour, share)), w
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.query(points)[0]
