@@ -73,8 +73,16 @@ class FitConfig:
     MediaPipe's world landmarks put the hanging wrists 19 cm in front of the hips, and at 0.3
     they pulled the arms forward (wrists 15 cm in front of the hips vs 3 cm without); on 60
     generated people weights 0 / 0.3 / 1 gave PA-MPJPE 63 / 64 / 68 mm."""
-    w_kp3d_legs: float = 0.2
-    """Relative weight of knees, ankles and feet in it (arms 1, shoulders and hips 0.5, face 0.2)."""
+    w_kp3d_legs: float = 1.0
+    """Relative weight of knees, ankles and feet in it (shoulders and hips 0.5, face 0.2)."""
+    w_kp3d_arms: float = 0.2
+    """Relative weight of elbows and wrists in it. MediaPipe's world landmarks hold the arms
+    close to the body: on the fit set's 25 side views the wrists' sideways offset from the
+    shoulder (depth, in that view) is 83 mm on average against the truth's 225, correlated 0.26
+    with it (a constant would err less), while their legs do carry depth. With the arms at 1
+    and the legs at 0.2 (before 2026-12-21), or without the term, PA-MPJPE was 51.4 / 54.2 mm on
+    the side views and 41.5 / 38.6 on the back views (front 29.9 / 30.2); with arms 0.2 and legs 1
+    (and a 3x stiffer abduction prior, see ``hidden_stiffness``) 48.7 / 38.4 (front 29.1)."""
     w_sil: float = 0.5
     sil_sigma_px: float = 15.0
     """Scale (px at 512) beyond which a vertex outside the mask stops pulling harder."""
@@ -92,6 +100,20 @@ class FitConfig:
     test_fit.py's pose) reached its wrist by turning the forearm sideways instead of bending
     it, and 1.2 % of the body's vertices stayed outside a mask dilated by 8 px (PA-MPJPE 28 mm);
     with 3 none did (19 mm). On the fit set 3 and 10 scored within noise of 1."""
+    hidden_stiffness: float = 6.0
+    """Pose-prior weight, relative to the seen case, of a limb swing the view hides in depth
+    (:func:`hidden_motion_weights`: an arm's or leg's abduction seen from the side, its forward
+    swing seen from the front or back). On the 60 fit-set people (world-landmark weights as
+    above), PA-MPJPE side / front / back: 48.6 / 29.3 / 38.4 mm with 3, 48.1 / 29.1 / 38.5 with 6;
+    instead a uniformly 3x stiffer arm abduction, in every view: 48.7 / 29.1 / 38.4; both 48.0 /
+    29.2 / 38.1 (not kept: noise). 2D landmarks below ``min_visibility`` kept at weight 0.1 / 0.3
+    instead of dropped: side 48.4 / 49.8 (not kept)."""
+    w_face: float = 0.1
+    face_cue_m: float = 0.04
+    """The face term (:func:`facing_cue`): a fit whose nose lies on the other side of its ears
+    (in depth) than MediaPipe's world landmarks put it pays ``w_face`` (depth error / 2 cm)^2.
+    Without it the left/right-swapped hypothesis, turned around, won on the portrait
+    matplotlib_grace_hopper by 0.324 against 0.332 (its fit faced away from the camera)."""
     w_hinge: float = 1.0
     w_upright: float = 0.5
     w_shape: float = 0.02
@@ -164,13 +186,13 @@ class FitResult:
     seconds: float = 0.0
 
 
-def _kp_weights_3d(legs: float) -> torch.Tensor:
+def _kp_weights_3d(legs: float, arms: float = 1.0) -> torch.Tensor:
     w = np.full(len(KEYPOINTS), 0.2)
     for k in KEYPOINTS:
         if any(p in k for p in ("knee", "ankle", "toe", "heel")):
             w[_K[k]] = legs
     for k in ("left_elbow", "right_elbow", "left_wrist", "right_wrist"):
-        w[_K[k]] = 1.0
+        w[_K[k]] = arms
     for k in ("left_shoulder", "right_shoulder", "left_hip", "right_hip"):
         w[_K[k]] = 0.5
     return torch.tensor(w, dtype=torch.float32)
@@ -179,6 +201,19 @@ def _kp_weights_3d(legs: float) -> torch.Tensor:
 def _yaw_rotation(yaw: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]) @ ANNY_TO_CAMERA
+
+
+def facing_cue(lm: Landmarks, margin: float = 0.04) -> float:
+    """+1 where MediaPipe's world landmarks put the nose nearer the camera than the ears by more
+    than ``margin`` metres (the face toward the camera), -1 where farther, 0 otherwise or without
+    a sure nose and ears. On the 60 fit-set people the ears lie 0.01-0.13 m behind the nose in
+    the front views and 0.06-0.16 m in front of it in 16 of 17 back views (one: -0.01); side views
+    spread over -0.09..+0.07; the four real photos 0.03-0.13."""
+    idx = [_K["nose"], _K["left_ear"], _K["right_ear"]]
+    if not (lm.visibility[idx] > 0.5).all():
+        return 0.0
+    d = float(0.5 * (lm.world[idx[1], 2] + lm.world[idx[2], 2]) - lm.world[idx[0], 2])  # z: away from the camera
+    return 1.0 if d > margin else -1.0 if d < -margin else 0.0
 
 
 def initial_yaw(lm: Landmarks) -> float:
@@ -191,6 +226,33 @@ def initial_yaw(lm: Landmarks) -> float:
         return 0.0 if d >= 0 else math.pi
     # Ry(a) @ [1, 0, 0] = [cos a, 0, -sin a]
     return math.atan2(-left[2], left[0])
+
+
+_SWING_LIMBS = ("upperarm01.L", "upperarm01.R", "upperleg01.L", "upperleg01.R")
+
+
+def hidden_motion_weights(rotation: torch.Tensor, stiffness: float) -> torch.Tensor:
+    """(B, J, 3) multipliers of the pose prior (bones ``FIT_BONES``, rotation-vector axes) for a
+    body turned by ``rotation`` (B, 3, 3), body -> camera.
+
+    An upper arm or leg swings forward and back about the body's x axis and out to the side about
+    its y axis (Anny's local-ref convention). A swing whose motion runs along the camera's line of
+    sight moves the limb in depth only, which the landmarks cannot show: seen from the side the
+    abduction, from the front or back the forward swing. Their prior weight grows toward
+    ``stiffness`` by the square of how much the view hides them (the depth component of the body
+    axis the limb moves along: its left-right axis for abduction, its front-back one for the
+    swing); every other weight is 1."""
+    B = rotation.shape[0]
+    m = torch.ones(B, len(FIT_BONES), 3, dtype=rotation.dtype, device=rotation.device)
+    if stiffness == 1.0:
+        return m
+    hide_abduction = rotation[:, 2, 0] ** 2  # the body's left (+x) along the view
+    hide_swing = rotation[:, 2, 1] ** 2  # the body's front-back (y) along the view
+    for b in _SWING_LIMBS:
+        j = FIT_BONES.index(b)
+        m[:, j, 0] = 1.0 + (stiffness - 1.0) * hide_swing
+        m[:, j, 1] = 1.0 + (stiffness - 1.0) * hide_abduction
+    return m
 
 
 def _distance_outside(mask: np.ndarray) -> np.ndarray:
@@ -228,10 +290,12 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     vis = torch.tensor(np.stack([h.visibility for h in hyps]), dtype=torch.float32, device=dev)  # (B, K)
     # landmarks MediaPipe is unsure of are its guesses (a leg in the dark, an arm behind the
     # back): they are left out, and the pose prior keeps those limbs standing
-    vis = torch.where(vis > cfg.min_visibility, vis, torch.zeros_like(vis))
+    sure = vis > cfg.min_visibility
+    vis = torch.where(sure, vis, torch.zeros_like(vis))
     world = torch.tensor(np.stack([h.world for h in hyps]), dtype=torch.float32, device=dev)  # (B, K, 3)
     has_world = bool(np.any(lm.world))
-    w3 = _kp_weights_3d(cfg.w_kp3d_legs).to(dev)[None] * (vis > 0).float()  # (B, K)
+    face_side = facing_cue(lm, cfg.face_cue_m) if has_world else 0.0
+    w3 = _kp_weights_3d(cfg.w_kp3d_legs, cfg.w_kp3d_arms).to(dev)[None] * sure.float()  # (B, K)
 
     # sparse keypoint regressor + silhouette vertices: skin only what the energy looks at
     W = body.kp_weights
@@ -348,12 +412,20 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             # altogether (dark trousers on a dark background) must not fold the body to fit it
             e["sil"] = cfg.w_sil * (dd ** 2 / (dd ** 2 + cfg.sil_sigma_px ** 2)).mean(1)
         if stage > 0:
-            e["pose"] = cfg.w_pose * (wpose[None] * (bones - mu) ** 2).sum((1, 2))
+            with torch.no_grad():
+                wp = wpose[None] * hidden_motion_weights(rotation(), cfg.hidden_stiffness)  # (B, J, 3)
+            e["pose"] = cfg.w_pose * (wp * (bones - mu) ** 2).sum((1, 2))
             hinge = F.relu(bones[:, i_lowarm, 0]) ** 2 + F.relu(-bones[:, i_lowleg, 0]) ** 2
             e["hinge"] = cfg.w_hinge * hinge.sum(1) * 10.0
             if cfg.w_knee > 0:
                 e["knee"] = cfg.w_knee * (F.relu(bones[:, i_lowleg, 0] - cfg.knee_free) / 0.35).pow(2).sum(1)
             e["shape"] = cfg.w_shape * (torch.sigmoid(phen_logit) - 0.5).pow(2).sum(1) * 10.0
+        if face_side and cfg.w_face > 0:
+            # the face on the side MediaPipe's world landmarks put it (nose in front of the ears):
+            # the mirrored, turned-around hypothesis explains every 2D landmark just as well
+            ears = kps[:, [_K["left_ear"], _K["right_ear"]], 2].mean(1)
+            toward = (ears - kps[:, _K["nose"], 2]) * face_side  # (B,) m, > 0 where it agrees
+            e["face"] = cfg.w_face * (F.relu(-toward) / 0.02) ** 2
         up = rotation()[:, :, 2]  # Anny +Z (up) in the camera frame; upright is -y
         e["upright"] = cfg.w_upright * (1.0 + up[:, 1]) * 10.0
         if stage > 0:

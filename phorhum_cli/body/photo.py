@@ -132,12 +132,17 @@ def unseen_parts(lm: Landmarks, min_visibility: float = FitConfig.min_visibility
 
 
 def fit_photo(image_rgb: np.ndarray, name: str = "image", device="cpu", cfg: FitConfig = FitConfig(),
-              progress=None) -> PhotoFit:
-    """Detect the person in a photo, crop it like ``reconstruct`` does and fit the body."""
+              progress=None, matte: bool = True) -> PhotoFit:
+    """Detect the person in a photo, crop it like ``reconstruct`` does and fit the body.
+
+    ``matte``: whiten the crop's background with the detector's segmentation before the landmarks
+    are found, as ``reconstruct`` does for the shipped model (``input_matte``), so both commands
+    fit the same body. Unmatted, a portrait's padding (the photo's edge colour) and background
+    misled MediaPipe on matplotlib_grace_hopper: hips in the chest, the legs fitted in a split."""
     from ..detect import crop_person
 
     t0 = time.perf_counter()
-    res = crop_person(image_rgb, name=name, size=512)
+    res = crop_person(image_rgb, name=name, size=512, matte=matte)
     t_det = time.perf_counter() - t0
     body = get_body(device)
     fit, lm, t_lm = fit_crop(body, res.crop, res.mask, name, cfg, progress, res.transform, image_rgb.shape)

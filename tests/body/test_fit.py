@@ -81,8 +81,8 @@ def test_silhouette_keeps_body_inside_mask(body):
 
 def test_real_photo_front_view_keeps_the_legs_straight(body):
     """pifu_ryota stands with straight legs; from the front the photo cannot show knees bent
-    toward the camera, and without the straight-leg prior the fit squats (26-45 deg, depending on
-    the iterations; ~20 with it)."""
+    toward the camera, and without the straight-leg prior the fit squats (25-45 deg, depending on
+    the crop, the iterations and the other priors; ~20 with it)."""
     from dataclasses import replace
     from pathlib import Path
 
@@ -98,10 +98,12 @@ def test_real_photo_front_view_keeps_the_legs_straight(body):
     assert max(knees(FitConfig())) < 27.0  # the default (80 iterations, pose prior 0.05: 18 / 15 deg)
     # the prior's own effect shows when the fit runs long enough to squat without it, under the
     # weaker pose prior it was tuned with (at w_pose 0.05 the pose prior alone keeps these knees
-    # at 18 deg with or without it)
-    long = FitConfig(steps=(25, 60, 35), w_pose=0.02)
+    # at 18 deg with or without it) and without the legs' world landmarks, which since 2026-12-21
+    # hold the legs too. On the matted crop that reconstruct and fit use: 20.5 deg with the prior,
+    # 25.5 without (the unmatted crop: 21 / 25; before the world landmarks held the legs: 20 / 26-45)
+    long = FitConfig(steps=(25, 60, 35), w_pose=0.02, w_kp3d_legs=0.0)
     with_prior, without = knees(long), knees(replace(long, w_knee=0.0))
-    assert max(with_prior) < 27.0 and max(without) > max(with_prior) + 5.0, (with_prior, without)
+    assert max(with_prior) < 27.0 and max(without) > max(with_prior) + 3.0, (with_prior, without)
 
 
 def test_side_view_arms_hang_at_the_prior_not_in_depth(body):
@@ -125,3 +127,85 @@ def test_side_view_arms_hang_at_the_prior_not_in_depth(body):
 
     hanging, a_pose = abduction_error(FitConfig()), abduction_error(replace(FitConfig(), prior_pose=()))
     assert hanging < 0.15 and a_pose > hanging + 0.1, (hanging, a_pose)
+
+
+def test_hidden_motion_weights_follow_the_view():
+    """Seen from the front a limb's forward swing is depth, seen from the side its abduction:
+    those prior weights are raised to the stiffness, every other weight stays 1."""
+    import torch
+
+    from phorhum_cli.body.fit import FIT_BONES, hidden_motion_weights
+
+    R = torch.tensor(np.stack([_yaw(0.0), _yaw(math.pi / 2), _yaw(math.pi)]), dtype=torch.float32)
+    m = hidden_motion_weights(R, 6.0)
+    assert m.shape == (3, len(FIT_BONES), 3)
+    limbs = [FIT_BONES.index(b) for b in ("upperarm01.L", "upperarm01.R", "upperleg01.L", "upperleg01.R")]
+    others = [j for j in range(len(FIT_BONES)) if j not in limbs]
+    np.testing.assert_allclose(m[:, limbs, 0].numpy(), [[6.0] * 4, [1.0] * 4, [6.0] * 4], atol=1e-5)  # swing
+    np.testing.assert_allclose(m[:, limbs, 1].numpy(), [[1.0] * 4, [6.0] * 4, [1.0] * 4], atol=1e-5)  # abduction
+    assert float(m[:, limbs, 2].max()) == 1.0 and float(m[:, others].max()) == 1.0
+    assert float(hidden_motion_weights(R, 1.0).max()) == 1.0
+
+
+def test_side_view_arm_depth_from_the_prior_not_from_squeezed_world_landmarks(body):
+    """MediaPipe's world landmarks hold a side view's arms close to the body (the fit set: wrists
+    83 mm out from the shoulder on average against the truth's 225). Given world landmarks
+    squeezed like that, the default fit (arms' world weight 0.2, hidden abduction 6x stiffer)
+    keeps the near arm's abduction closer to the truth than the previous weights did (0.05 rad off
+    against 0.19)."""
+    from dataclasses import replace
+
+    pose = dict(POSE, **{"upperarm01.L": [0.0, 0.3, 0.0], "upperarm01.R": [0.0, -0.3, 0.0],
+                         "lowerarm01.L": [-0.25, 0.0, 0.0], "lowerarm01.R": [-0.25, 0.0, 0.0]})
+    true = BodyParams(PHEN, pose, _yaw(math.pi / 2), np.array([0.0, 0.1, 2.8]))  # left side to the camera
+    lm = _landmarks(body, true)
+    w = lm.world.copy()
+    for side in ("left", "right"):  # squeeze elbow and wrist depth (= abduction here) toward the shoulder
+        s = KEYPOINTS.index(f"{side}_shoulder")
+        for part in ("elbow", "wrist"):
+            k = KEYPOINTS.index(f"{side}_{part}")
+            w[k, 2] = w[s, 2] + 0.35 * (w[k, 2] - w[s, 2])
+    lm = Landmarks(ndc=lm.ndc, visibility=lm.visibility, world=w, mask=None, size=512)
+
+    def abduction_error(cfg):  # |fitted - true| abduction of the near (left) arm, rad
+        return abs(fit_body(body, lm, None, cfg).params.bone_rotvecs["upperarm01.L"][1] - 0.3)
+
+    now = abduction_error(FitConfig())
+    before = abduction_error(replace(FitConfig(), w_kp3d_arms=1.0, w_kp3d_legs=0.2, hidden_stiffness=1.0))
+    assert now < 0.12 and before > now + 0.05, (now, before)
+
+
+def test_facing_cue_reads_the_face_depth():
+    from phorhum_cli.body.fit import facing_cue
+
+    K = {n: i for i, n in enumerate(KEYPOINTS)}
+    vis = np.ones(len(KEYPOINTS))
+
+    def lm(nose_z, ear_z, v=vis):
+        w = np.zeros((len(KEYPOINTS), 3))
+        w[K["nose"], 2], w[K["left_ear"], 2], w[K["right_ear"], 2] = nose_z, ear_z, ear_z
+        return Landmarks(ndc=np.zeros((len(KEYPOINTS), 2)), visibility=v, world=w, mask=None, size=512)
+
+    assert facing_cue(lm(-0.10, 0.0)) == 1.0  # nose 10 cm nearer the camera than the ears
+    assert facing_cue(lm(0.10, 0.0)) == -1.0
+    assert facing_cue(lm(0.02, 0.0)) == 0.0  # within the margin: a side view, undecided
+    hidden = vis.copy()
+    hidden[K["nose"]] = 0.2
+    assert facing_cue(lm(-0.10, 0.0, hidden)) == 0.0
+
+
+def test_portrait_faces_the_camera(body):
+    """matplotlib_grace_hopper, head and shoulders: every 2D landmark is explained about as well by
+    the body turned around with its left and right exchanged (that hypothesis won by 0.324 against
+    0.333 without the face term, facing away). MediaPipe's world landmarks put her nose 13 cm in
+    front of her ears, and the face term keeps the fit facing the camera."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from phorhum_cli.body.photo import fit_photo
+    from phorhum_cli.io.images import load_image
+
+    img = load_image(Path(__file__).resolve().parents[2] / "examples" / "matplotlib_grace_hopper.jpg")
+    fit = fit_photo(img, "matplotlib_grace_hopper").fit
+    assert fit.facing == "camera" and not fit.labels_swapped and fit.converged
+    assert fit_photo(img, "matplotlib_grace_hopper", cfg=replace(FitConfig(), w_face=0.0)).fit.facing == "away"
