@@ -57,7 +57,24 @@ def fit_crop(body: AnnyBody, crop_rgb: np.ndarray, mask: np.ndarray | None = Non
     lm = drop_unseen(lm, transform, image_shape, cfg.min_visibility)
     if mask is None:
         mask = lm.mask
+    if mask is not None and transform is not None and image_shape is not None:
+        # beyond the photo's edge the mask is empty because nothing was photographed there, not
+        # because the person is not there: the silhouette term must not pull the body in from it
+        # (it folded a portrait's unseen forearms up into the photo, forward in depth)
+        mask = np.maximum(np.asarray(mask, np.float32), outside_photo_map(transform, image_shape, mask.shape[0]))
     return fit_body(body, lm, mask, cfg, progress), lm, t_lm
+
+
+def outside_photo_map(transform: dict, image_shape: tuple[int, ...], side: int) -> np.ndarray:
+    """(side, side) float32: 1 where a pixel of the crop (at ``side`` px) maps outside the
+    original photo of shape ``image_shape`` (the crop's padding), else 0; ``transform`` as in
+    :func:`outside_photo`."""
+    c = (np.arange(side, dtype=np.float64) + 0.5) * (float(transform.get("size", side)) / side)
+    scale, (ox, oy) = float(transform["scale"]), transform["offset"]
+    x, y = (c - float(ox)) / scale, (c - float(oy)) / scale
+    h, w = image_shape[:2]
+    out_x, out_y = (x < 0) | (x > w - 1), (y < 0) | (y > h - 1)
+    return (out_y[:, None] | out_x[None, :]).astype(np.float32)
 
 
 def drop_unseen(lm: Landmarks, transform: dict | None = None, image_shape: tuple[int, ...] | None = None,

@@ -206,6 +206,32 @@ def test_portrait_faces_the_camera(body):
     from phorhum_cli.io.images import load_image
 
     img = load_image(Path(__file__).resolve().parents[2] / "examples" / "matplotlib_grace_hopper.jpg")
-    fit = fit_photo(img, "matplotlib_grace_hopper").fit
-    assert fit.facing == "camera" and not fit.labels_swapped and fit.converged
+    pf = fit_photo(img, "matplotlib_grace_hopper")
+    assert pf.fit.facing == "camera" and not pf.fit.labels_swapped and pf.fit.converged
     assert fit_photo(img, "matplotlib_grace_hopper", cfg=replace(FitConfig(), w_face=0.0)).fit.facing == "away"
+
+    # her arms are below the photo's edge: the silhouette term must not fold them up into it
+    # (with the crop's mask as it is, empty beyond the photo, the forearms came up level, the
+    # wrists 2 cm below the elbows and 37 cm in front of the shoulders; now 13 cm and 24 cm)
+    from phorhum_cli.detect import crop_person
+
+    def wrist_drop(params):  # (m) how far each wrist hangs below its elbow (camera y is down)
+        k = body.keypoints(params)
+        return min(float(k[KEYPOINTS.index(f"{s}_wrist"), 1] - k[KEYPOINTS.index(f"{s}_elbow"), 1])
+                   for s in ("left", "right"))
+
+    raw_mask = crop_person(img, name="gh", size=512, matte=True).mask
+    assert wrist_drop(pf.fit.params) > 0.08
+    assert wrist_drop(fit_body(body, pf.landmarks, raw_mask, FitConfig()).params) < 0.05
+
+
+def test_outside_photo_map_marks_the_padding():
+    from phorhum_cli.body.photo import outside_photo_map
+
+    # a 100 x 50 (h x w) photo scaled 2x into a 512 crop, its top-left corner at crop (100, 20)
+    m = outside_photo_map({"scale": 2.0, "offset": [100.0, 20.0], "size": 512}, (100, 50, 3), 256)
+    assert m.shape == (256, 256) and m.dtype == np.float32
+    # crop px 100..200 across and 20..220 down hold the photo: at the 256 map, 50..100 and 10..110
+    assert m[60, 75] == 0.0 and m[10, 75] == 0.0 and m[108, 52] == 0.0
+    assert m[5, 75] == 1.0 and m[60, 45] == 1.0 and m[60, 102] == 1.0 and m[115, 75] == 1.0
+    assert abs(float(m.mean()) - (1 - 50 * 100 / 256 ** 2)) < 0.01
