@@ -18,34 +18,36 @@ from .fit import FIT_BONES
 from .params import BodyParams
 
 BONE_BIAS: dict[str, tuple[float, float, float]] = {
-    "spine03": (-0.020, -0.003, -0.007), "spine01": (-0.013, -0.003, 0.001),
-    "neck01": (-0.006, -0.003, 0.006), "head": (-0.027, -0.005, -0.002),
-    "upperarm01.L": (0.036, 0.037, -0.016), "upperarm01.R": (0.058, -0.015, -0.002),
-    "lowerarm01.L": (0.080, -0.008, -0.034), "lowerarm01.R": (0.089, 0.001, 0.031),
-    "upperleg01.L": (-0.015, 0.038, 0.032), "upperleg01.R": (-0.017, -0.038, -0.050),
-    "lowerleg01.L": (0.014, -0.025, 0.038), "lowerleg01.R": (0.001, 0.036, -0.051),
-    "foot.L": (0.009, -0.003, 0.023), "foot.R": (0.001, 0.003, -0.029)}
+    "spine03": (-0.017, -0.005, -0.006), "spine01": (-0.019, -0.003, 0.003),
+    "neck01": (-0.005, -0.003, 0.003), "head": (-0.026, -0.006, -0.007),
+    "upperarm01.L": (0.032, 0.021, 0.001), "upperarm01.R": (0.030, 0.004, 0.007),
+    "lowerarm01.L": (0.078, -0.010, -0.028), "lowerarm01.R": (0.106, 0.005, 0.016),
+    "upperleg01.L": (-0.009, 0.047, 0.042), "upperleg01.R": (-0.014, -0.044, -0.050),
+    "lowerleg01.L": (0.010, -0.038, 0.051), "lowerleg01.R": (0.001, 0.044, -0.056),
+    "foot.L": (-0.004, -0.001, 0.029), "foot.R": (0.000, 0.006, -0.032)}
 """Radians, per axis, of the fitter's mean rotation-vector error (fit minus truth) per fitted
-bone on the 60 generated fit-set people (``eval/fit/results.json``, fitter of 2026-12-20 with the mirrored landmark run; the run small-body-n trained beside it used the 2026-12-18 tables for the 2 % of examples without a fit of their own): the
-elbows come out ~0.1 rad less bent than the truth about their hinge (x) axis."""
+bone on the 60 generated fit-set people (``eval/fit/results.json``, fitter of 2026-12-21, sixteenth session: world-landmark weights, the prior on depth-hidden swings
+and the face term; the shipped network trained with the 2026-12-20 tables, whose upper arms
+erred 0.17-0.18 rad per axis against 0.11-0.16 now): the elbows come out ~0.1 rad less bent than
+the truth about their hinge (x) axis."""
 
 BONE_SIGMA: dict[str, tuple[float, float, float]] = {
-    "spine03": (0.039, 0.034, 0.139), "spine01": (0.026, 0.031, 0.027),
-    "neck01": (0.052, 0.048, 0.119), "head": (0.124, 0.082, 0.116),
-    "upperarm01.L": (0.176, 0.169, 0.124), "upperarm01.R": (0.180, 0.168, 0.108),
-    "lowerarm01.L": (0.267, 0.031, 0.063), "lowerarm01.R": (0.347, 0.037, 0.060),
-    "upperleg01.L": (0.081, 0.052, 0.089), "upperleg01.R": (0.069, 0.054, 0.079),
-    "lowerleg01.L": (0.063, 0.059, 0.088), "lowerleg01.R": (0.053, 0.051, 0.081),
-    "foot.L": (0.081, 0.023, 0.051), "foot.R": (0.090, 0.026, 0.046)}
+    "spine03": (0.041, 0.034, 0.139), "spine01": (0.027, 0.035, 0.028),
+    "neck01": (0.051, 0.045, 0.116), "head": (0.124, 0.084, 0.112),
+    "upperarm01.L": (0.156, 0.121, 0.107), "upperarm01.R": (0.137, 0.115, 0.110),
+    "lowerarm01.L": (0.242, 0.036, 0.056), "lowerarm01.R": (0.328, 0.044, 0.054),
+    "upperleg01.L": (0.081, 0.054, 0.079), "upperleg01.R": (0.064, 0.051, 0.076),
+    "lowerleg01.L": (0.073, 0.063, 0.092), "lowerleg01.R": (0.056, 0.055, 0.078),
+    "foot.L": (0.089, 0.022, 0.048), "foot.R": (0.089, 0.027, 0.042)}
 """Radians, per axis, of the Gaussian added to each bone's rotation vector: the per-axis
 standard deviation of the fitter's error on the same people. Per axis, because the fitter's
-errors are: a lower arm errs about its hinge (0.27-0.35 rad) and barely off it (0.04-0.07, its
+errors are: a lower arm errs about its hinge (0.24-0.33 rad) and barely off it (0.04-0.06, its
 off-axis prior), the upper spine and neck most in their side bend (z). Until 2026-12-18 one
 spread per bone (the mean over the axes, measured with an older fitter: arms 0.19-0.22) was
 used; ``tests/body/test_perturb.py`` checks these tables against ``eval/fit/results.json``."""
 
 PHENOTYPE_ERR: dict[str, tuple[float, float]] = {
-    "gender": (0.049, 0.376), "muscle": (0.024, 0.175), "weight": (0.094, 0.174), "proportions": (-0.039, 0.160)}
+    "gender": (0.050, 0.371), "muscle": (0.024, 0.175), "weight": (0.093, 0.174), "proportions": (-0.041, 0.158)}
 """(mean, standard deviation) of the fitter's phenotype error on the same people, added to the
 true values (then clipped to [0, 1]); gender is barely determined by landmarks and a mask."""
 
