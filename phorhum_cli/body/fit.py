@@ -207,8 +207,9 @@ def facing_cue(lm: Landmarks, margin: float = 0.04) -> float:
     """+1 where MediaPipe's world landmarks put the nose nearer the camera than the ears by more
     than ``margin`` metres (the face toward the camera), -1 where farther, 0 otherwise or without
     a sure nose and ears. On the 60 fit-set people the ears lie 0.01-0.13 m behind the nose in
-    the front views and 0.06-0.16 m in front of it in 16 of 17 back views (one: -0.01); side views
-    spread over -0.09..+0.07; the four real photos 0.03-0.13."""
+    the front views and 0.06-0.16 m in front of it in 16 of 17 back views (the other: 0.01 m
+    behind, within the margin); side views spread over -0.09..+0.07; the four real photos
+    0.03-0.13."""
     idx = [_K["nose"], _K["left_ear"], _K["right_ear"]]
     if not (lm.visibility[idx] > 0.5).all():
         return 0.0
