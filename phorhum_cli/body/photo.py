@@ -70,11 +70,19 @@ def outside_photo_map(transform: dict, image_shape: tuple[int, ...], side: int) 
     original photo of shape ``image_shape`` (the crop's padding), else 0; ``transform`` as in
     :func:`outside_photo`."""
     c = (np.arange(side, dtype=np.float64) + 0.5) * (float(transform.get("size", side)) / side)
-    scale, (ox, oy) = float(transform["scale"]), transform["offset"]
-    x, y = (c - float(ox)) / scale, (c - float(oy)) / scale
+    out = _beyond_photo(_crop_to_photo(np.stack([c, c], axis=1), transform), image_shape)  # (side, 2)
+    return (out[:, 1, None] | out[None, :, 0]).astype(np.float32)  # row y, column x
+
+
+def _crop_to_photo(px: np.ndarray, transform: dict) -> np.ndarray:
+    """(N, 2) crop pixels (at the crop's ``transform["size"]``) -> original photo pixels."""
+    return (px - np.asarray(transform["offset"], np.float64)) / float(transform["scale"])
+
+
+def _beyond_photo(orig: np.ndarray, image_shape: tuple[int, ...]) -> np.ndarray:
+    """(N, 2) bool per coordinate: x / y of photo pixels ``orig`` outside the photo."""
     h, w = image_shape[:2]
-    out_x, out_y = (x < 0) | (x > w - 1), (y < 0) | (y > h - 1)
-    return (out_y[:, None] | out_x[None, :]).astype(np.float32)
+    return (orig < 0) | (orig > np.array([w - 1, h - 1], np.float64))
 
 
 def drop_unseen(lm: Landmarks, transform: dict | None = None, image_shape: tuple[int, ...] | None = None,
@@ -103,9 +111,7 @@ def outside_photo(lm: Landmarks, transform: dict, image_shape: tuple[int, ...]) 
     ``transform``: original pixel (x, y) -> crop pixel ``(x * scale + offset[0], y * scale +
     offset[1])`` at crop side ``size``; ``image_shape``: the original photo's (H, W, ...)."""
     px = lm.pixels() * (float(transform.get("size", lm.size)) / lm.size)
-    orig = (px - np.asarray(transform["offset"], np.float64)) / float(transform["scale"])
-    h, w = image_shape[:2]
-    return (orig[:, 0] < 0) | (orig[:, 0] > w - 1) | (orig[:, 1] < 0) | (orig[:, 1] > h - 1)
+    return _beyond_photo(_crop_to_photo(px, transform), image_shape).any(axis=1)
 
 
 _PART_KEYPOINTS = {"legs": ("left_knee", "right_knee"),

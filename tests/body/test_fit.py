@@ -100,7 +100,7 @@ def test_real_photo_front_view_keeps_the_legs_straight(body):
     # weaker pose prior it was tuned with (at w_pose 0.05 the pose prior alone keeps these knees
     # at 18 deg with or without it) and without the legs' world landmarks, which since 2026-12-21
     # hold the legs too. On the matted crop that reconstruct and fit use: 20.5 deg with the prior,
-    # 25.5 without (the unmatted crop: 21 / 25; before the world landmarks held the legs: 20 / 26-45)
+    # 25.5 without (before the world landmarks held the legs: 20 / 26-45)
     long = FitConfig(steps=(25, 60, 35), w_pose=0.02, w_kp3d_legs=0.0)
     with_prior, without = knees(long), knees(replace(long, w_knee=0.0))
     assert max(with_prior) < 27.0 and max(without) > max(with_prior) + 3.0, (with_prior, without)
