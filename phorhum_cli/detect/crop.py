@@ -20,6 +20,7 @@ import numpy as np
 from .. import camera
 from ..errors import ConfigError, NoPersonError
 from . import people as P
+from .matte import MatteConfig, refine_matte
 
 log = logging.getLogger(__name__)
 
@@ -157,13 +158,16 @@ def warp_window(image: np.ndarray, window: tuple[float, float, float], size: int
 
 
 def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
-                     margin: float | None = None, matte: bool = False, pad: str = "background") -> CropResult:
+                     margin: float | None = None, matte: bool = False, pad: str = "background",
+                     matte_cfg: MatteConfig = MatteConfig()) -> CropResult:
     """Crop one detected person, framed like training: -> CropResult.
 
     margin : share of the crop side left above and below a full-height person (default
         (1 - SUBJECT_HEIGHT_FRACTION) / 2, the training framing).
     matte : replace the background with white using the person's mask.
     pad : colour outside the photo: ``background`` (median border colour), ``white`` or ``edge``.
+    matte_cfg : how the detector's mask is refined on the photo's edges before it is used
+        (:func:`.matte.refine_matte`); the framing keeps the detector's own box.
     """
     import cv2
 
@@ -176,8 +180,9 @@ def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
     full_h, partial = estimate_full_height(person, H)
     window = crop_window(person.box, full_h, frac, partial)
     src = image_rgb
-    if matte and person.mask is not None:
-        a = np.clip(person.mask, 0, 1)[..., None]
+    person_mask = None if person.mask is None else refine_matte(image_rgb, person.mask, matte_cfg)
+    if matte and person_mask is not None:
+        a = person_mask[..., None]
         src = (image_rgb * a + 255.0 * (1 - a)).astype(np.uint8)
         fill = (255, 255, 255)
     elif pad == "white":
@@ -185,7 +190,7 @@ def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
     elif pad == "edge":
         fill = None
     elif pad == "background":
-        fill = tuple(int(v) for v in background_colour(image_rgb, person.mask))
+        fill = tuple(int(v) for v in background_colour(image_rgb, person_mask))
     else:
         raise ConfigError(f"pad {pad!r} must be one of background, white, edge")
     if fill is None:
@@ -198,8 +203,8 @@ def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
     else:
         crop, tf = warp_window(src, window, size, fill)
     mask = None
-    if person.mask is not None:
-        mask, _ = warp_window(person.mask.astype(np.float32), window, size, 0.0, cv2.INTER_LINEAR)
+    if person_mask is not None:
+        mask, _ = warp_window(person_mask, window, size, 0.0, cv2.INTER_LINEAR)
     return CropResult(crop=crop, box=tuple(float(v) for v in person.box), transform=tf, mask=mask,
                       full_height=float(full_h), partial=bool(partial), method=person.method,
                       extra={"score": round(person.score, 3)})

@@ -169,15 +169,19 @@ def _hog_people(image_rgb: np.ndarray) -> list[Person]:
 
 def detector_matte(image_rgb: np.ndarray, side: int = 512) -> np.ndarray | None:
     """MediaPipe's soft segmentation of the most prominent person in a square picture (R, R, 3)
-    uint8, found as ``reconstruct`` finds a photo's (the picture scaled to ``side``² first, as
-    the body fit sees it): -> (R, R) float32 in [0, 1], or None where nobody is found."""
+    uint8, found and refined as ``reconstruct`` finds a photo's (the picture scaled to ``side``²
+    first, as the body fit sees it): -> (R, R) float32 in [0, 1], or None where nobody is found."""
     import cv2
 
+    from .matte import refine_matte
+
     R = image_rgb.shape[0]
-    people = detect_people(cv2.resize(image_rgb, (side, side), interpolation=cv2.INTER_LINEAR))
+    big = cv2.resize(image_rgb, (side, side), interpolation=cv2.INTER_LINEAR)
+    people = detect_people(big)
     if not people or people[0].mask is None:
         return None
-    return np.clip(cv2.resize(people[0].mask, (R, R), interpolation=cv2.INTER_AREA), 0.0, 1.0).astype(np.float32)
+    m = refine_matte(big, people[0].mask)  # as crop_from_person refines a photo's
+    return np.clip(cv2.resize(m, (R, R), interpolation=cv2.INTER_AREA), 0.0, 1.0).astype(np.float32)
 
 
 def detect_people(image_rgb: np.ndarray, multi: bool = False) -> list[Person]:
