@@ -6,7 +6,8 @@ shoulders (on ``examples/pifu_ryota.png`` it covers 2.2 % of the union of itself
 mask wrongly). A guided filter (He, Sun and Tang, "Guided Image Filtering", ECCV 2010; the
 "fast" variant of He and Sun 2015 for large photos) fits the matte locally as a linear function
 of the photo's colour, so its edge moves onto the photo's edges within a few pixels and stays
-where the photo shows none. OpenCV has it only in ``opencv-contrib`` (``cv2.ximgproc``), which
+where the photo shows none; smoothsteps before and after keep its inside opaque
+(:attr:`MatteConfig.sharpen_out`). OpenCV has it only in ``opencv-contrib`` (``cv2.ximgproc``), which
 cannot be installed beside ``opencv-python-headless`` (both provide ``cv2``), and scikit-image
 has none: it is written here from OpenCV box filters.
 """
@@ -37,6 +38,17 @@ class MatteConfig:
     """The filter's coefficients are fitted with the person's region downscaled to at most this
     side (then upsampled and applied at full resolution: the fast guided filter), so a phone
     photo costs what a 1024² crop does."""
+    sharpen_in: tuple[float, float] = (0.25, 0.75)
+    sharpen_out: tuple[float, float] = (0.35, 0.65)
+    """Smoothsteps (from, to) applied to the detector's matte before the filter and to the
+    filter's output. Where garment and background are alike in colour the local linear fit
+    leaves the inside of the person partly transparent (on ``pifu_ryota`` the grey hoodie
+    against the white wall: 2.8 % of the true mask's interior below 0.9, against 0.5 % for
+    MediaPipe's), and a composite or the network's input would show the background through it;
+    the smoothsteps keep a 1-2 px soft edge and an opaque inside. Mean |matte - true mask| on the
+    24 test pictures (at 512²) / pifu_ryota: MediaPipe 1.10 / 0.40 %, the filter alone 1.24 /
+    0.71 %, the output sharpened 0.74 / 0.087 %, sharpened before and after 0.72 / 0.085 %; the
+    interior below 0.9: 3.7 / 0.50, 6.0 / 2.8, 2.1 / 0.007, 1.8 / 0.003 %."""
     enabled: bool = True
     """False: MediaPipe's matte as it comes."""
 
@@ -45,6 +57,9 @@ class MatteConfig:
             raise ConfigError(f"matte radius {self.radius} must be in (0, 0.5) of the person's height")
         if not self.eps > 0.0:
             raise ConfigError(f"matte eps {self.eps} must be > 0")
+        for lo, hi in (self.sharpen_in, self.sharpen_out):
+            if not 0.0 <= lo < hi <= 1.0:
+                raise ConfigError(f"matte sharpening range ({lo}, {hi}) must satisfy 0 <= from < to <= 1")
         if self.max_side < 64:
             raise ConfigError(f"matte max_side {self.max_side} must be at least 64")
 
@@ -86,8 +101,14 @@ def guided_coefficients(guide: np.ndarray, src: np.ndarray, r: int, eps: float) 
     return np.stack([_box(a[c], r) for c in range(3)], -1), _box(b, r)
 
 
+def _smoothstep(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    t = np.clip((x - np.float32(lo)) / np.float32(hi - lo), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
 def refine_matte(image_rgb: np.ndarray, matte: np.ndarray, cfg: MatteConfig = MatteConfig()) -> np.ndarray:
-    """The detector's soft matte moved onto the photo's edges.
+    """The detector's soft matte moved onto the photo's edges (sharpened, guided-filtered on the
+    photo, sharpened again).
 
     image_rgb (H, W, 3) uint8, matte (H, W) float in [0, 1] -> (H, W) float32 in [0, 1]. Only the
     person's region (the matte above 0.02, grown by four filter radii) is touched; a matte with
@@ -108,7 +129,7 @@ def refine_matte(image_rgb: np.ndarray, matte: np.ndarray, cfg: MatteConfig = Ma
     y0, y1 = max(0, ys.min() - grow), min(H, ys.max() + 1 + grow)
     x0, x1 = max(0, xs.min() - grow), min(W, xs.max() + 1 + grow)
     crop = image_rgb[y0:y1, x0:x1]
-    p = m[y0:y1, x0:x1]
+    p = _smoothstep(m[y0:y1, x0:x1], *cfg.sharpen_in)
     h, w = p.shape
     s = min(1.0, cfg.max_side / max(h, w))
     if s < 1.0:
@@ -125,5 +146,5 @@ def refine_matte(image_rgb: np.ndarray, matte: np.ndarray, cfg: MatteConfig = Ma
     for c in range(3):
         q += a[..., c] * crop[..., c]
     out = m.copy()
-    out[y0:y1, x0:x1] = np.clip(q, 0.0, 1.0)
+    out[y0:y1, x0:x1] = _smoothstep(q, *cfg.sharpen_out)
     return out
