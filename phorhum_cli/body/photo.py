@@ -55,8 +55,10 @@ def fit_crop(body: AnnyBody, crop_rgb: np.ndarray, mask: np.ndarray | None = Non
     lm = calibrate(detect_landmarks(crop_rgb, name, flip=cfg.landmark_flip), scale=cfg.landmark_calibration)
     t_lm = time.perf_counter() - t0
     lm = drop_unseen(lm, transform, image_shape, cfg.min_visibility)
-    if mask is None:
-        mask = lm.mask
+    if mask is None and lm.mask is not None:  # the landmark model's own, refined as detect refines its matte
+        from ..detect.matte import refine_matte
+
+        mask = refine_matte(crop_rgb, lm.mask)
     if mask is not None and transform is not None and image_shape is not None:
         # beyond the photo's edge the mask is empty because nothing was photographed there, not
         # because the person is not there: the silhouette term must not pull the body in from it

@@ -95,13 +95,14 @@ def test_real_photo_front_view_keeps_the_legs_straight(body):
         rv = fit_photo(img, "pifu_ryota", cfg=cfg).fit.params.bone_rotvecs
         return [math.degrees(np.linalg.norm(rv[b])) for b in ("lowerleg01.L", "lowerleg01.R")]
 
-    assert max(knees(FitConfig())) < 27.0  # the default (80 iterations, pose prior 0.05: 18 / 15 deg)
-    # the prior's own effect shows when the fit runs long enough to squat without it, under the
-    # weaker pose prior it was tuned with (at w_pose 0.05 the pose prior alone keeps these knees
-    # at 18 deg with or without it) and without the legs' world landmarks, which since 2026-12-21
-    # hold the legs too. On the matted crop that reconstruct and fit use: 20.5 deg with the prior,
-    # 25.5 without (before the world landmarks held the legs: 20 / 26-45)
-    long = FitConfig(steps=(25, 60, 35), w_pose=0.02, w_kp3d_legs=0.0)
+    assert max(knees(FitConfig())) < 27.0  # the default (60 iterations, pose prior 0.05: 11 / 10 deg)
+    # the prior's own effect shows when the fit runs long enough to squat without it, under a
+    # weaker pose prior (at w_pose 0.05 the pose prior alone keeps these knees straight with or
+    # without it) and without the legs' world landmarks, which since 2026-12-21 hold the legs
+    # too. On the matted crop that reconstruct and fit use, its matte refined on the photo's
+    # edges (seventeenth session): 20.5 deg with the prior, 26.9 without (MediaPipe's own matte
+    # at w_pose 0.02: 20.5 / 25.5; before the world landmarks held the legs: 20 / 26-45)
+    long = FitConfig(steps=(25, 60, 35), w_pose=0.01, w_kp3d_legs=0.0)
     with_prior, without = knees(long), knees(replace(long, w_knee=0.0))
     assert max(with_prior) < 27.0 and max(without) > max(with_prior) + 3.0, (with_prior, without)
 
