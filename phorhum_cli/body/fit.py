@@ -54,11 +54,14 @@ _BONE_PRIOR = {"spine03": 8.0, "spine01": 8.0, "neck01": 4.0, "head": 2.0, "foot
 class FitConfig:
     """How the body is fitted."""
 
-    steps: tuple[int, int, int] = (10, 30, 20)
+    steps: tuple[int, int, int] = (15, 40, 25)
     """Adam iterations of the three stages (placement; pose + shape; + silhouette). On the 60
-    fit-set people (2026-12-21, seventeenth session) PA-MPJPE / Procrustes IoU 39.4 mm / 0.630
-    for these 60 iterations against 39.6 / 0.631 for (15, 40, 25) (better in 36 / 30 of 60), in
-    three quarters of the time (~0.4 s less per photo). Earlier, on 20
+    fit-set people (2026-12-21, seventeenth session) PA-MPJPE / Procrustes IoU / 2D keypoint
+    error 39.4 mm / 0.630 / 8.4 px for (10, 30, 20) against 39.6 / 0.631 / 8.0 for these 80
+    iterations, ~0.4 s faster; but the network around those fits lost 0.04 dB of normal, shading
+    and albedo PSNR on the 25 test examples (better on 10 of 25; IoU the same), with the true
+    mask and with the detector's: the 2D alignment is what the images see. Kept at 80.
+    Earlier, on 20
     generated people (benchmarks/fit.py's set, every 3rd) PA-MPJPE / Procrustes IoU were
     57.2 mm / 0.559 for (40, 100, 60), 57.0 / 0.557 for (25, 60, 35), 56.1 / 0.564 for
     (20, 50, 30), 54.4 / 0.568 for these 80 iterations and 54.3 / 0.569 for (10, 30, 20): the

@@ -95,7 +95,7 @@ def test_real_photo_front_view_keeps_the_legs_straight(body):
         rv = fit_photo(img, "pifu_ryota", cfg=cfg).fit.params.bone_rotvecs
         return [math.degrees(np.linalg.norm(rv[b])) for b in ("lowerleg01.L", "lowerleg01.R")]
 
-    assert max(knees(FitConfig())) < 27.0  # the default (60 iterations, pose prior 0.05: 11 / 10 deg)
+    assert max(knees(FitConfig())) < 27.0  # the default (80 iterations, pose prior 0.05: 12 / 11 deg)
     # the prior's own effect shows when the fit runs long enough to squat without it, under a
     # weaker pose prior (at w_pose 0.05 the pose prior alone keeps these knees straight with or
     # without it) and without the legs' world landmarks, which since 2026-12-21 hold the legs
