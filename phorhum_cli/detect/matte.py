@@ -27,10 +27,11 @@ class MatteConfig:
     radius: float = 0.014
     """Window radius of the guided filter as a share of the person's height in the matte. On the
     24 test-split pictures MediaPipe finds (256², detected at 512², as ``evaluate --matte
-    detector``), IoU against the true mask (matte > 0.5): MediaPipe 0.935; refined with 0.006 /
-    0.01 / 0.014 / 0.02: 0.939 / 0.943 / 0.944 / 0.945; on ``examples/pifu_ryota.png`` against
-    its true mask 0.978 -> 0.994 / 0.994 / 0.994 / 0.994, boundary F-score (2 px) 0.991 ->
-    0.992 (0.989 at 0.02)."""
+    detector``), IoU against the true mask (matte > 0.5): MediaPipe 0.935, refined as shipped
+    (with the smoothsteps below, at 512²) 0.946, better on 23 of 24. The radius was chosen with
+    the filter alone on the 256² pictures: 0.006 / 0.01 / 0.014 / 0.02 gave 0.939 / 0.943 / 0.944
+    / 0.945, and on ``examples/pifu_ryota.png`` against its true mask 0.978 -> 0.994 for all four,
+    boundary F-score (2 px) 0.991 -> 0.992 (0.989 at 0.02)."""
     eps: float = 1e-4
     """Regulariser of the local linear fit (colour in [0, 1]): smaller follows fainter edges.
     3e-5 / 1e-4 / 3e-4 score within 0.001 IoU of each other at radius 0.014."""
