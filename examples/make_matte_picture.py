@@ -38,8 +38,8 @@ def row(photo: Path, height: int = 360) -> np.ndarray:
     if true_path.exists():
         true = load_image(true_path)[..., 0] > 127
         for name, m in (("MediaPipe", raw), ("refined", ref)):
-            iou = (m > 0.5) & true
-            print(f"{photo.name}: {name} matte IoU {iou.sum() / ((m > 0.5) | true).sum():.4f} against the true mask")
+            iou = ((m > 0.5) & true).sum() / ((m > 0.5) | true).sum()
+            print(f"{photo.name}: {name} matte IoU {iou:.4f} against the true mask")
         tiles.append(np.repeat((true * 255).astype(np.uint8)[..., None], 3, -1))
     s = height / (y1 - y0)
     size = (max(1, round((x1 - x0) * s)), height)

@@ -28,9 +28,9 @@ BONE_BIAS: dict[str, tuple[float, float, float]] = {
 """Radians, per axis, of the fitter's mean rotation-vector error (fit minus truth) per fitted
 bone on the 60 generated fit-set people (``eval/fit/results.json``, fitter of 2026-12-21,
 seventeenth session: the landmark model's matte refined; sixteenth: world-landmark
-weights, the prior on depth-hidden swings and the face term; the shipped network trained with the 2026-12-20 tables, whose upper arms
-erred 0.17-0.18 rad per axis against 0.11-0.16 now): the elbows come out ~0.1 rad less bent than
-the truth about their hinge (x) axis."""
+weights, the prior on depth-hidden swings and the face term; the shipped network trained with
+the 2026-12-20 tables, whose upper arms erred 0.17-0.18 rad per axis against 0.11-0.16 now):
+the elbows come out ~0.1 rad less bent than the truth about their hinge (x) axis."""
 
 BONE_SIGMA: dict[str, tuple[float, float, float]] = {
     "spine03": (0.041, 0.034, 0.139), "spine01": (0.027, 0.035, 0.028),
