@@ -176,14 +176,45 @@ def transfer_weights(vertices: np.ndarray, faces: np.ndarray, body_vertices: np.
         # only the bones that weigh anything, in float32 (A is float64): 2.5 s -> ~0.6 s for
         # 30 rounds on a 46k-vertex mesh; the result is the same to float32 rounding
         cols = np.flatnonzero(W.any(0))
-        A32 = A.astype(np.float32)
-        Wc = np.ascontiguousarray(W[:, cols])
-        for _ in range(cfg.smooth_iterations):
-            Wc = (1 - cfg.smooth_step) * Wc + cfg.smooth_step * (A32 @ Wc)
-        W = np.zeros_like(W)
+        Wc = smooth(A, np.ascontiguousarray(W[:, cols]), cfg.smooth_step, cfg.smooth_iterations)
+        W.fill(0.0)
         W[:, cols] = Wc
     W /= np.maximum(W.sum(1, keepdims=True), 1e-12)
-    return Transfer(weights=W.astype(np.float32), matched=matched, distance=dist)
+    return Transfer(weights=W.astype(np.float32, copy=False), matched=matched, distance=dist)
+
+
+def smooth(A, X: np.ndarray, step: float, iterations: int) -> np.ndarray:
+    """``iterations`` rounds of X <- (1 - step) X + step A X, in place: A (n, n) scipy sparse,
+    X (n, k) float32 C-contiguous -> X.
+
+    Why not ``X = (1 - step) * X + step * (A @ X)``: every round then allocates and frees three
+    (n, k) arrays (~10 MB each for a 43k-vertex mesh). The avatar is rigged on a worker thread,
+    whose glibc arena unmaps a heap as soon as it is empty, so in about half the ``reconstruct``
+    runs each round faulted its pages in again: 133k page faults, a tenth of the process's
+    system time. Here the only buffer is allocated once and A X is accumulated into it by
+    scipy's own CSR kernel (``csr_matvecs``, what ``A @ X`` calls; private, so the public
+    product is the fallback).
+    """
+    import scipy.sparse as sp
+
+    A32 = sp.csr_matrix(A, dtype=np.float32)
+    X = np.ascontiguousarray(X, np.float32)
+    Y = np.empty_like(X)
+    try:
+        from scipy.sparse._sparsetools import csr_matvecs
+    except ImportError:  # pragma: no cover - a scipy that moved its kernels
+        csr_matvecs = None
+    n, k = X.shape
+    for _ in range(iterations):
+        if csr_matvecs is not None:
+            Y.fill(0.0)
+            csr_matvecs(n, n, k, A32.indptr, A32.indices, A32.data, X.ravel(), Y.ravel())
+        else:  # pragma: no cover
+            Y[...] = A32 @ X
+        X *= 1.0 - step
+        Y *= step
+        X += Y
+    return X
 
 
 def top_influences(weights: np.ndarray, k: int = 4) -> tuple[np.ndarray, np.ndarray]:

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from phorhum_cli.avatar.gltf import Clip, Skeleton, SkinnedMesh, glb_bytes, node_world, read_skinned_glb, write_glb
-from phorhum_cli.avatar.skin import SkinConfig, skin, top_influences, transfer_weights, weld
+from phorhum_cli.avatar.skin import SkinConfig, adjacency, skin, smooth, top_influences, transfer_weights, weld
 
 
 def cylinder(n_rings=21, n_around=16, length=1.0, radius=0.1):
@@ -96,3 +96,31 @@ def test_transfer_takes_nearest_weights_and_inpaints():
     assert 0.2 < sm.weights[mid, 0].mean() < 0.8  # smoothing blends across the joint
     inv, n = weld(np.concatenate([sv, sv[:5]]))
     assert n == len(sv) and (inv[-5:] == inv[:5]).all()
+
+
+def test_smoothing_is_the_formula_without_a_buffer_per_round():
+    """smooth(): 30 rounds of X <- (1 - s) X + s A X on a 4,000-vertex tube, as the formula
+    gives them; its only new array is one buffer, not three per round (numpy's allocations are
+    traced by tracemalloc: the formula's peak is about three X above the start)."""
+    import tracemalloc
+
+    v, f = cylinder(200, 20)
+    A, _ = adjacency(f, len(v))
+    rng = np.random.default_rng(0)
+    X = rng.random((len(v), 40)).astype(np.float32)
+    ref = X.copy()
+    A32 = A.astype(np.float32)
+    for _ in range(30):
+        ref = 0.5 * ref + 0.5 * (A32 @ ref)
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
+        out = smooth(A, X, 0.5, 30)
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+    assert out is X  # in place
+    assert np.abs(out - ref).max() < 1e-6
+    a32_bytes = A32.data.nbytes + A32.indices.nbytes + A32.indptr.nbytes
+    assert peak < X.nbytes * 1.2 + a32_bytes, (peak, X.nbytes)
