@@ -74,14 +74,17 @@ def _batched_query(model, enc, points: np.ndarray, device, batch: int, normals: 
 
 def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshConfig(),
                       device: str | torch.device = "cpu", progress: ProgressFn | None = None,
-                      body=None, silhouette: np.ndarray | None = None) -> Reconstruction:
+                      body=None, silhouette: np.ndarray | None = None,
+                      on_surface: Callable[[np.ndarray, np.ndarray], None] | None = None) -> Reconstruction:
     """Reconstruct one square, person-centred crop (S, S, 3) uint8 into a coloured mesh.
 
     ``body``: the fitted body as a :class:`~phorhum_cli.body.field.BodySDF` (depth-normalised,
     in this crop's camera), required by body-prior networks. ``silhouette``: the person's matte
     (M, M) in [0, 1] in this crop's frame (any M; the crop's padding outside the photo set to 1,
     :func:`~phorhum_cli.geometry.silhouette.photo_matte`): with ``mesh_cfg.silhouette`` the
-    surface is kept inside its cone (:mod:`phorhum_cli.geometry.silhouette`).
+    surface is kept inside its cone (:mod:`phorhum_cli.geometry.silhouette`). ``on_surface``
+    is called with the final vertices (V, 3) and faces (F, 3) as soon as they exist (V > 0),
+    before the colour pass (``reconstruct`` starts rigging the avatar there).
     """
     from .geometry.octree import Prior, extract_mesh
     from .io.images import square_resize
@@ -134,6 +137,8 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
     mesh.vertices, mesh.faces = drop_floaters(mesh.vertices, mesh.faces, body=body)
     t2 = time.perf_counter()
     V = len(mesh.vertices)
+    if V and on_surface is not None:
+        on_surface(mesh.vertices, mesh.faces)
     if V:
         # bf16: the colour pass's layers in bfloat16 too (autocast; the body, feature and Fourier
         # inputs stay float32): on the example photo 0.37-0.49 s instead of 0.77-0.80 s, normals
@@ -439,27 +444,33 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         from .geometry.silhouette import photo_matte
 
         silhouette = photo_matte(crop_mask, crop_info["transform"], image.shape)
-    rec = reconstruct_image(model, crop, mesh_cfg, dev, progress, body=body_field, silhouette=silhouette)
-    if model.cfg.prior == "body" or fallback:
-        rec.timings["body_fit_s"] = fit_s
-    if len(rec.faces) == 0:
-        raise PhorhumError(f"{image_path}: the network found no surface in the volume; "
-                           "check that the photo shows a person (or try without --no-detect)")
-    rig_job = None
-    if body_fit is not None and not texture:
+    rig_jobs: list = []
+
+    def start_rig(vertices: np.ndarray, faces: np.ndarray) -> None:
         # The avatar's geometry (pose refit, cut, weights) needs only the surface and the body:
-        # rig it on the other core while the photo albedo, the files and the previews are made
-        # (the textured path rigs the baked atlas mesh instead, after the bake).
+        # rig it on the other core from here on, while the colour pass, the photo albedo, the
+        # files and the previews are made (the textured path rigs the baked atlas mesh instead,
+        # after the bake). Started before the colour pass, not after it: the main thread waited
+        # ~0.7 s for the rig at the end otherwise.
         from concurrent.futures import ThreadPoolExecutor
 
         from .avatar.rig import rig_surface
         from .body.photo import depth_scale
 
         pool = ThreadPoolExecutor(1, thread_name_prefix="phorhum-rig")
-        rig_job = pool.submit(rig_surface, body_model, body_fit.fit.params,
-                              rec.vertices.astype(np.float64), rec.faces.astype(np.int64),
-                              depth_scale(body_fit.fit.params), camera_to_upright(rec.vertices)[1])
+        rig_jobs.append(pool.submit(rig_surface, body_model, body_fit.fit.params,
+                                    vertices.astype(np.float64), faces.astype(np.int64),
+                                    depth_scale(body_fit.fit.params), camera_to_upright(vertices)[1]))
         pool.shutdown(wait=False)  # the job still runs; its result (or error) is taken below
+
+    rec = reconstruct_image(model, crop, mesh_cfg, dev, progress, body=body_field, silhouette=silhouette,
+                            on_surface=start_rig if body_fit is not None and not texture else None)
+    if model.cfg.prior == "body" or fallback:
+        rec.timings["body_fit_s"] = fit_s
+    if len(rec.faces) == 0:
+        raise PhorhumError(f"{image_path}: the network found no surface in the volume; "
+                           "check that the photo shows a person (or try without --no-detect)")
+    rig_job = rig_jobs[0] if rig_jobs else None
     from .texture.photo_albedo import attach_photo_albedo
 
     body_canonical = None if body_field is None else body_field.rest_coordinates(rec.vertices)

@@ -49,19 +49,35 @@ def _kernel():
         init_warp()
 
         @wp.kernel
-        def closest(mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), max_dist: float,
-                    face: wp.array(dtype=wp.int32), uv: wp.array(dtype=wp.vec2), sign: wp.array(dtype=wp.float32)):
+        def closest_attributes(mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), max_dist: float,
+                               faces: wp.array(dtype=wp.int32), verts: wp.array(dtype=wp.vec3),
+                               normals: wp.array(dtype=wp.vec3), canonical: wp.array(dtype=wp.vec3),
+                               c_out: wp.array(dtype=wp.vec3), n_out: wp.array(dtype=wp.vec3),
+                               r_out: wp.array(dtype=wp.vec3), sign: wp.array(dtype=wp.float32),
+                               hit: wp.array(dtype=wp.int32)):
+            # the closest point with the body's normal and rest-pose coordinates interpolated there
             tid = wp.tid()
-            q = wp.mesh_query_point(mesh, pts[tid], max_dist)
+            p = pts[tid]
+            q = wp.mesh_query_point(mesh, p, max_dist)
             if q.result:
-                face[tid] = q.face
-                uv[tid] = wp.vec2(q.u, q.v)
+                i0 = faces[3 * q.face]
+                i1 = faces[3 * q.face + 1]
+                i2 = faces[3 * q.face + 2]
+                w2 = 1.0 - q.u - q.v
+                c_out[tid] = q.u * verts[i0] + q.v * verts[i1] + w2 * verts[i2]
+                nrm = q.u * normals[i0] + q.v * normals[i1] + w2 * normals[i2]
+                n_out[tid] = nrm / wp.max(wp.length(nrm), 1.0e-9)
+                r_out[tid] = q.u * canonical[i0] + q.v * canonical[i1] + w2 * canonical[i2]
                 sign[tid] = q.sign
+                hit[tid] = 1
             else:
-                face[tid] = -1
+                c_out[tid] = p
+                n_out[tid] = wp.vec3(0.0, 0.0, 0.0)
+                r_out[tid] = wp.vec3(0.0, 0.0, 0.0)
                 sign[tid] = 1.0
+                hit[tid] = 0
 
-        _K.update(wp=wp, closest=closest)
+        _K.update(wp=wp, closest_attributes=closest_attributes)
     return _K
 
 
@@ -94,6 +110,8 @@ class BodySDF:
         self.max_dist = float(max_dist)
         self._v = wp.array(self.vertices, dtype=wp.vec3)
         self._f = wp.array(self.faces.ravel(), dtype=wp.int32)
+        self._n = wp.array(self.normals, dtype=wp.vec3)
+        self._r = wp.array(self.canonical, dtype=wp.vec3)
         self.mesh = wp.Mesh(points=self._v, indices=self._f)
 
     def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -108,20 +126,8 @@ class BodySDF:
         finite = np.isfinite(p).all(1)
         if not finite.all():  # a ray that left the volume: never hand Warp's BVH a NaN
             p = np.where(finite[:, None], p, np.float32(1e3))
-        f, uv, s = self._query(p)
-        hit = f >= 0
-        tri = self.faces[np.where(hit, f, 0)]  # (N, 3)
-        w = np.stack([uv[:, 0], uv[:, 1], 1.0 - uv[:, 0] - uv[:, 1]], 1)[..., None]  # (N, 3, 1) barycentric
-
-        def interp(a: np.ndarray) -> np.ndarray:
-            return (a[tri] * w).sum(1)
-
-        c = np.where(hit[:, None], interp(self.vertices), p)
-        nrm = interp(self.normals)
-        nrm = np.where(hit[:, None], nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-9), 0.0)
-        can = np.where(hit[:, None], interp(self.canonical), 0.0)
-        return (c.astype(np.float32), nrm.astype(np.float32), can.astype(np.float32),
-                np.where(hit, s, 1.0).astype(np.float32), hit)
+        c, nrm, can, s, hit = self._query(p)
+        return c, nrm, can, s, hit
 
     def rest_coordinates(self, points: np.ndarray) -> np.ndarray:
         """points (N, 3) -> (N, 3) float32: the rest-pose (canonical) coordinates of the body's
@@ -130,28 +136,32 @@ class BodySDF:
         _, _, can, _, hit = self.closest(points)
         return np.where(hit[:, None], can, np.nan).astype(np.float32)
 
-    def _query(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Warp's closest-point query: p (N, 3) float32 -> (face (N,) int32, -1 beyond max_dist;
-        uv (N, 2) barycentric; sign (N,)). Warp runs CPU kernels on one thread, but releases the
-        GIL: large queries are split over torch's thread count (the meshing's body distances
-        were a fifth of its time on one core)."""
+    def _query(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Warp's closest-point query with the attributes interpolated in the same kernel: p (N, 3)
+        float32 -> (closest point, normal, canonical (N, 3) float32, sign (N,) float32, hit (N,)
+        bool), as :meth:`closest` returns them. Warp runs CPU kernels on one thread, but releases
+        the GIL: large queries are split over torch's thread count (the meshing's body distances
+        were a fifth of its time on one core). The barycentric interpolation runs in the kernel,
+        not in numpy on the calling thread (0.3 s of the octree's and colour pass's ~1.5 s of
+        body features for the example photo, on one core)."""
         k = _kernel()
         wp = k["wp"]
 
-        def run(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        def run(q: np.ndarray) -> tuple[np.ndarray, ...]:
             m = len(q)
-            face = wp.zeros(m, dtype=wp.int32)
-            uv = wp.zeros(m, dtype=wp.vec2)
-            sign = wp.zeros(m, dtype=wp.float32)
-            wp.launch(k["closest"], dim=m, inputs=[self.mesh.id, wp.array(q, dtype=wp.vec3), self.max_dist,
-                                                   face, uv, sign])
-            return face.numpy(), uv.numpy(), sign.numpy()
+            out = [wp.empty(m, dtype=wp.vec3) for _ in range(3)]
+            sign = wp.empty(m, dtype=wp.float32)
+            hit = wp.empty(m, dtype=wp.int32)
+            wp.launch(k["closest_attributes"], dim=m,
+                      inputs=[self.mesh.id, wp.array(q, dtype=wp.vec3), self.max_dist, self._f, self._v,
+                              self._n, self._r, *out, sign, hit])
+            return (*(o.numpy() for o in out), sign.numpy(), hit.numpy().astype(bool))
 
         threads = min(torch.get_num_threads(), len(p) // PARALLEL_MIN_POINTS)
         if threads < 2:
             return run(p)
         parts = list(_pool(threads).map(run, np.array_split(p, threads)))
-        return tuple(np.concatenate([r[i] for r in parts]) for i in range(3))
+        return tuple(np.concatenate([r[i] for r in parts]) for i in range(5))
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Signed distance to the body at points (N, 3) -> (N,) float32, clamped to +-max_dist

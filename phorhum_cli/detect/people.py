@@ -60,41 +60,49 @@ def _mp():
 
 
 def _defer_pyplot() -> None:
-    """Put a stand-in for ``matplotlib.pyplot`` into ``sys.modules`` unless it is imported
-    already: the first attribute read through it imports the real pyplot, which then replaces it.
+    """Put stand-ins for ``matplotlib`` and ``matplotlib.pyplot`` into ``sys.modules`` unless
+    matplotlib is imported already: the first attribute read through either (a submodule import
+    reads the package's ``__path__``) imports the real package (and pyplot, where that was
+    asked for), which then replace them.
 
     Why: ``import mediapipe`` imports ``mediapipe.solutions.drawing_utils``, which imports
     pyplot for a plotting helper phorhum never calls; pyplot (its fonts, backends and text
     layout) took 0.6 s of every process that detects a person, a tenth of a reconstruction's
-    start-up. (The stdlib's ``importlib.util.LazyLoader`` does not help: on Python 3.11 the
-    ``import matplotlib.pyplot as plt`` statement itself reads the lazy module's ``__spec__``,
-    which runs it.) The ``matplotlib`` package itself (0.1 s) is imported for real."""
+    start-up, and the package itself (rcsetup, colors, pyparsing) another 0.25-0.5 s beside
+    the body set-up's thread. (The stdlib's ``importlib.util.LazyLoader`` does not help: on
+    Python 3.11 the ``import matplotlib.pyplot as plt`` statement itself reads the lazy module's
+    ``__spec__``, which runs it.)"""
     import importlib
     import importlib.util
     import sys
     import types
 
-    name = "matplotlib.pyplot"
-    if name in sys.modules:
+    pkg, name = "matplotlib", "matplotlib.pyplot"
+    if pkg in sys.modules or name in sys.modules:
         return
     try:
-        spec = importlib.util.find_spec(name)
-    except ImportError:  # no matplotlib: mediapipe's own import will say so
+        spec = importlib.util.find_spec(pkg)  # a top-level find_spec imports nothing
+    except (ImportError, ValueError):  # no matplotlib: mediapipe's own import will say so
         return
     if spec is None:
         return
 
+    def load(which: str):
+        for m in (name, pkg):
+            if isinstance(sys.modules.get(m), _Deferred):
+                del sys.modules[m]
+        return importlib.import_module(which)
+
     class _Deferred(types.ModuleType):
         def __getattr__(self, attr: str):
-            if sys.modules.get(name) is self:
-                del sys.modules[name]
-            real = importlib.import_module(name)  # (sets matplotlib.pyplot to the real module)
-            return getattr(real, attr)
+            if self.__name__ == pkg and attr == "pyplot" and isinstance(sys.modules.get(name), _Deferred):
+                return sys.modules[name]  # `import matplotlib.pyplot as plt` binds the stand-in
+            return getattr(load(self.__name__), attr)
 
-    stand_in = _Deferred(name)
-    stand_in.__spec__ = spec
-    sys.modules[name] = stand_in
-    setattr(sys.modules["matplotlib"], "pyplot", stand_in)
+    root, plt = _Deferred(pkg), _Deferred(name)
+    root.__spec__ = spec
+    plt.__spec__ = importlib.machinery.ModuleSpec(name, None)  # read by the import statement
+    sys.modules[pkg], sys.modules[name] = root, plt
 
 
 def _box_of(mask: np.ndarray) -> tuple[float, float, float, float] | None:

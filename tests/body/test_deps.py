@@ -70,7 +70,21 @@ def test_mediapipe_defers_pyplot():
     code = ("import sys\n"
             "from phorhum_cli.detect.people import _mp\n"
             "mp = _mp(); assert mp.solutions.pose.Pose is not None\n"
-            "print('matplotlib.font_manager' in sys.modules)\n"
+            "print('matplotlib.font_manager' in sys.modules, 'matplotlib.rcsetup' in sys.modules)\n"
             "import matplotlib.pyplot as plt\n"
-            "fig = plt.figure(); print(type(fig).__name__, 'matplotlib.font_manager' in sys.modules)\n")
-    assert _fresh_python(code, env={**os.environ, "MPLBACKEND": "Agg"}) == ["False", "Figure", "True"]
+            "fig = plt.figure(); print(type(fig).__name__, 'matplotlib.font_manager' in sys.modules)\n"
+            "import matplotlib, matplotlib.colors as mc\n"
+            "print(matplotlib.__version__ == matplotlib.__version__.strip(), mc.to_hex('red'))\n")
+    assert _fresh_python(code, env={**os.environ, "MPLBACKEND": "Agg"}) == ["False", "False", "Figure", "True", "True", "#ff0000"]
+
+
+def test_deferred_matplotlib_loads_on_a_submodule_import_first():
+    """Where the first use of matplotlib after detection is a submodule import, the real package
+    loads under it (its __path__ read through the stand-in) and the submodule works."""
+    code = ("import sys\n"
+            "from phorhum_cli.detect.people import _mp\n"
+            "mp = _mp()\n"
+            "from matplotlib import colors\n"
+            "import matplotlib.cm as cm\n"
+            "print(colors.to_hex('blue'), type(sys.modules['matplotlib']).__name__, cm.viridis.name)\n")
+    assert _fresh_python(code, env={**os.environ, "MPLBACKEND": "Agg"}) == ["#0000ff", "module", "viridis"]

@@ -68,6 +68,30 @@ def test_no_grad_query_in_float64():
     assert float((out - ref).abs().max()) < 1e-12
 
 
+def test_body_closest_point_attributes_are_interpolated_on_its_face(sphere_body):
+    """The kernel interpolates position, normal and rest-pose coordinates at the closest point:
+    on the icosphere (radius 0.4, canonical = vertices - centre) the point lies on its face (the
+    facets are within 0.4 (1 - cos 5.5 deg) = 2 mm of the sphere), the normal points radially
+    (within 6 deg), the canonical coordinate is the point minus the centre; beyond max_dist
+    (0.3 m) a point keeps its own position, a zero normal and zero coordinates."""
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(2000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = rng.uniform(0.15, 0.65, 2000)
+    p = (CENTRE + d * r[:, None]).astype(np.float32)
+    far = (CENTRE + np.array([[0.0, 0.0, 0.75]])).astype(np.float32)  # 0.35 m from the surface
+    c, n, can, s, hit = sphere_body.closest(np.concatenate([p, far]))
+    assert hit[:-1].all() and not hit[-1]
+    rc = np.linalg.norm(c[:-1] - CENTRE, axis=1)
+    assert np.abs(rc - 0.4).max() < 2.5e-3
+    assert (np.sign(r - np.linalg.norm(c[:-1] - CENTRE, axis=1)) == s[:-1]).mean() > 0.99
+    radial = (c[:-1] - CENTRE) / rc[:, None]
+    assert np.abs(np.linalg.norm(n[:-1], axis=1) - 1).max() < 1e-5
+    assert (n[:-1] * radial).sum(1).min() > np.cos(np.radians(6))
+    assert np.abs(can[:-1] - (c[:-1] - CENTRE)).max() < 1e-5
+    assert np.allclose(c[-1], far[0]) and not n[-1].any() and not can[-1].any() and s[-1] == 1.0
+
+
 def test_body_closest_points_split_over_threads_are_the_same(sphere_body, monkeypatch):
     from phorhum_cli.body import field
 
