@@ -41,3 +41,28 @@ def test_bf16_mesh_lies_on_the_float32_mesh():
 def test_precision_is_checked():
     with pytest.raises(ConfigError):
         MeshConfig(precision="fp16")
+
+
+def test_on_surface_sees_the_final_mesh_before_the_colour_pass(monkeypatch):
+    """reconstruct_image(on_surface=): called once, with the vertices and faces the result
+    keeps, before the colour pass starts (reconstruct rigs the avatar from there)."""
+    from phorhum_cli import pipeline
+
+    torch.manual_seed(0)
+    cfg = ModelConfig.tiny()
+    m = build_model(cfg).eval()
+    img = (np.random.default_rng(1).random((cfg.image_size, cfg.image_size, 3)) * 255).astype(np.uint8)
+    order: list = []
+    real = pipeline._batched_query
+
+    def colour(*a, **k):
+        order.append("colour")
+        return real(*a, **k)
+
+    monkeypatch.setattr(pipeline, "_batched_query", colour)
+    seen = []
+    rec = reconstruct_image(m, img, MeshConfig(resolution=32, precision="fp32"),
+                            on_surface=lambda v, f: (order.append("surface"), seen.append((v.copy(), f.copy()))))
+    assert order == ["surface", "colour"]
+    assert len(rec.faces) > 100
+    assert np.array_equal(seen[0][0], rec.vertices) and np.array_equal(seen[0][1], rec.faces)
