@@ -463,8 +463,27 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                                     depth_scale(body_fit.fit.params), camera_to_upright(vertices)[1]))
         pool.shutdown(wait=False)  # the job still runs; its result (or error) is taken below
 
+    atlas_jobs: list = []
+
+    def start_atlas(vertices: np.ndarray, faces: np.ndarray) -> None:
+        # The bake's geometry half (quadric decimation, then xatlas's unwrap, both native code
+        # that releases the GIL) needs no colour: made on the other core while the colour pass,
+        # the photo albedo and the files are made, instead of on the main thread in the bake.
+        from concurrent.futures import ThreadPoolExecutor
+
+        from .texture.bake import MAX_FACES, decimate_for_atlas
+
+        pool = ThreadPoolExecutor(1, thread_name_prefix="phorhum-atlas")
+        atlas_jobs.extend([pool, pool.submit(decimate_for_atlas, vertices.copy(), faces.copy(), MAX_FACES)])
+
+    def on_surface(vertices: np.ndarray, faces: np.ndarray) -> None:
+        if texture:
+            start_atlas(vertices, faces)
+        elif body_fit is not None:
+            start_rig(vertices, faces)
+
     rec = reconstruct_image(model, crop, mesh_cfg, dev, progress, body=body_field, silhouette=silhouette,
-                            on_surface=start_rig if body_fit is not None and not texture else None)
+                            on_surface=on_surface)
     if model.cfg.prior == "body" or fallback:
         rec.timings["body_fit_s"] = fit_s
     if len(rec.faces) == 0:
@@ -478,6 +497,14 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                                       None if crop_info is None else crop_mask, albedo,
                                       forward=None if body_fit is None else body_fit.fit.params.forward,
                                       body_canonical=body_canonical)
+    if atlas_jobs:  # the unwrap for the query grid the bake will use, on the other core from here
+        from .texture.bake import QUERY_SIZE, layout_atlas, photo_query_size
+
+        pool, decimated = atlas_jobs
+        pa = photo_parts.get("photo_albedo")
+        qs = photo_query_size(pa, texture_size) if albedo == "photo" and pa is not None else QUERY_SIZE
+        atlas_jobs.append(pool.submit(lambda: layout_atlas(decimated.result(), texture_size, qs)))
+        pool.shutdown(wait=False)
 
     with staged_dir(target) as tmp:
         files = {}
@@ -525,7 +552,8 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             from .texture import bake_result_dir
             t = time.perf_counter()
             baked = bake_result_dir(tmp, size=texture_size, device=dev, progress=progress, model=model,
-                                    albedo=albedo, photo_albedo=photo_parts["photo_albedo"])
+                                    albedo=albedo, photo_albedo=photo_parts["photo_albedo"],
+                                    layout=atlas_jobs[-1].result() if atlas_jobs else None)
             record["atlas_albedo"] = albedo
             record["files"].update({k: Path(v).name for k, v in baked.items()})
             record["timings"]["bake_s"] = time.perf_counter() - t

@@ -57,15 +57,85 @@ class BakedMesh:
     timings: dict | None = None
 
 
+@dataclass
+class AtlasLayout:
+    """The geometry half of a bake, which needs no colour: the decimated mesh, its unwrap and the
+    texel points of the query grid. ``reconstruct --texture`` makes it on the second core while
+    the colour pass and the photo albedo run (:func:`decimate_for_atlas`, :func:`layout_atlas`)."""
+
+    n_vertices: int
+    """V and F of the input mesh, and the size, query grid and face budget it was made for."""
+    n_faces: int
+    size: int
+    query_size: int
+    max_faces: int
+    vertices: np.ndarray
+    """(V', 3) float64 decimated vertices."""
+    faces: np.ndarray
+    """(F', 3) int64."""
+    nearest: np.ndarray | None
+    """(V',) int64: the input vertex whose values each decimated vertex takes (quadric
+    decimation's transfer); None where the vertex-clustering fallback averaged them instead."""
+    vmap: np.ndarray | None = None
+    """(W,) atlas vertex -> decimated vertex; with ``atlas_faces`` (F', 3) and ``uv`` (W, 2)."""
+    atlas_faces: np.ndarray | None = None
+    uv: np.ndarray | None = None
+    face_id: np.ndarray | None = None
+    """(Q, Q) face of each query texel (-1 outside every chart) and its barycentrics (Q, Q, 3)."""
+    bary: np.ndarray | None = None
+    decimate_s: float = 0.0
+    unwrap_s: float = 0.0
+    raster_s: float = 0.0
+
+    def fits(self, vertices: np.ndarray, faces: np.ndarray, size: int, query_size: int, max_faces: int) -> bool:
+        """Whether this layout was made for this mesh (by its counts) and these settings."""
+        return (self.n_vertices, self.n_faces, self.size, self.query_size, self.max_faces) == (
+            len(vertices), len(faces), size, min(size, query_size), max_faces) and self.face_id is not None
+
+
+def decimate_for_atlas(vertices: np.ndarray, faces: np.ndarray, max_faces: int = MAX_FACES) -> AtlasLayout:
+    """The decimation step of :func:`bake_albedo` alone: vertices (V, 3), faces (F, 3) -> an
+    AtlasLayout without its unwrap (:func:`layout_atlas` adds it). Values (albedo, normals) are
+    transferred later through ``nearest``, as :func:`~.atlas.quadric_decimate` transfers them."""
+    t0 = time.perf_counter()
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    index = np.arange(len(v), dtype=np.float64)[:, None]
+    dv, df, idx = quadric_decimate(v, f, max_faces, index)  # the index rides along as a value
+    nearest = None if idx is None else np.rint(idx[:, 0]).astype(np.int64)
+    if idx is not None and not np.allclose(idx[:, 0], nearest):  # averaged: the clustering fallback
+        nearest = None
+    return AtlasLayout(n_vertices=len(v), n_faces=len(f), size=0, query_size=0, max_faces=max_faces,
+                       vertices=dv, faces=df, nearest=nearest, decimate_s=time.perf_counter() - t0)
+
+
+def layout_atlas(layout: AtlasLayout, size: int = 2048, query_size: int = QUERY_SIZE) -> AtlasLayout:
+    """Unwrap a decimated AtlasLayout for a ``size``² atlas and rasterise its ``query_size``²
+    query grid (in place; returned)."""
+    t1 = time.perf_counter()
+    qs = min(size, query_size)
+    vmap, af, uv = unwrap(layout.vertices, layout.faces, size, padding=max(4, 4 * size // qs))
+    t2 = time.perf_counter()
+    # on a query grid coarser than the atlas, charts narrower than a query texel must still get
+    # their own colour: every texel a face touches is sampled (on that face)
+    face_id, bary = (rasterize_uv_conservative if qs < size else rasterize_uv)(uv, af, qs)
+    layout.size, layout.query_size = size, qs
+    layout.vmap, layout.atlas_faces, layout.uv, layout.face_id, layout.bary = vmap, af, uv, face_id, bary
+    layout.unwrap_s, layout.raster_s = t2 - t1, time.perf_counter() - t2
+    return layout
+
+
 def bake_albedo(vertices: np.ndarray, faces: np.ndarray, size: int = 2048,
                 albedo_fn: AlbedoFn | None = None, vertex_albedo: np.ndarray | None = None,
                 normals: np.ndarray | None = None, max_faces: int = MAX_FACES,
-                query_size: int = QUERY_SIZE, progress: ProgressFn | None = None) -> BakedMesh:
+                query_size: int = QUERY_SIZE, progress: ProgressFn | None = None,
+                layout: AtlasLayout | None = None) -> BakedMesh:
     """Unwrap and bake: -> BakedMesh.
 
     vertices (V, 3), faces (F, 3); ``albedo_fn`` queried at texel points, else
-    ``vertex_albedo`` (V, 3) is interpolated. ``normals`` (V, 3) ride along (averaged by the
-    decimation) for per-texel relighting.
+    ``vertex_albedo`` (V, 3) is interpolated. ``normals`` (V, 3) ride along (taken from the
+    nearest input vertex by the decimation) for per-texel relighting. ``layout``: the geometry
+    half already made for this mesh and these settings (:func:`layout_atlas`); ignored, and made
+    afresh, when it does not fit them.
     """
     if size < 64 or size > 8192 or size & (size - 1):
         raise ConfigError(f"texture size {size} must be a power of two between 64 and 8192")
@@ -74,10 +144,20 @@ def bake_albedo(vertices: np.ndarray, faces: np.ndarray, size: int = 2048,
     if len(faces) == 0:
         raise MeshError("the mesh has no faces; nothing to bake")
     cb = progress or (lambda *a: None)
-    t0 = time.perf_counter()
+    qs = min(size, query_size)
     extra = [a for a in (vertex_albedo, normals) if a is not None]
     vals = np.concatenate([np.asarray(a, np.float64) for a in extra], 1) if extra else None
-    v, f, vals = quadric_decimate(vertices, faces, max_faces, vals)
+    if layout is None or not layout.fits(vertices, faces, size, query_size, max_faces):
+        cb("unwrap", 0, 1)
+        layout = layout_atlas(decimate_for_atlas(vertices, faces, max_faces), size, query_size)
+        cb("unwrap", 1, 1)
+    t0 = time.perf_counter()
+    v, f = layout.vertices, layout.faces
+    if vals is not None:
+        if layout.nearest is not None:
+            vals = vals[layout.nearest]
+        else:  # the clustering fallback: its own per-cluster averages
+            vals = quadric_decimate(vertices, faces, max_faces, vals)[2]
     va, nrm = None, None
     if vals is not None:
         k = 0
@@ -86,16 +166,8 @@ def bake_albedo(vertices: np.ndarray, faces: np.ndarray, size: int = 2048,
         if normals is not None:
             nrm = vals[:, k:k + 3]
             nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-8)
-    t1 = time.perf_counter()
-    cb("unwrap", 0, 1)
-    qs = min(size, query_size)
-    vmap, af, uv = unwrap(v, f, size, padding=max(4, 4 * size // qs))
-    cb("unwrap", 1, 1)
-    t2 = time.perf_counter()
+    vmap, af, uv, face_id, bary = layout.vmap, layout.atlas_faces, layout.uv, layout.face_id, layout.bary
     av = v[vmap]  # (W, 3)
-    # on a query grid coarser than the atlas, charts narrower than a query texel must still get
-    # their own colour: every texel a face touches is sampled (on that face)
-    face_id, bary = (rasterize_uv_conservative if qs < size else rasterize_uv)(uv, af, qs)
     cov = face_id >= 0
     fid = face_id[cov]
     w = bary[cov].astype(np.float64)[:, :, None]  # (K, 3, 1)
@@ -123,7 +195,8 @@ def bake_albedo(vertices: np.ndarray, faces: np.ndarray, size: int = 2048,
     else:
         cov_full = cov
     t5 = time.perf_counter()
-    timings = {"decimate_s": t1 - t0, "unwrap_s": t2 - t1, "raster_s": t3 - t2, "query_s": t4 - t3,
+    timings = {"decimate_s": layout.decimate_s, "unwrap_s": layout.unwrap_s, "raster_s": layout.raster_s,
+               "transfer_s": t3 - t0, "query_s": t4 - t3,
                "dilate_s": t5 - t4, "faces_in": int(len(faces)), "faces_out": int(len(f)),
                "texels_queried": int(len(pts))}
     log.info("bake: %s", timings)
@@ -300,7 +373,8 @@ def photo_query_size(pa, size: int) -> int:
 
 def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", progress: ProgressFn | None = None,
                     model=None, checkpoint: str | Path | None = None,
-                    max_faces: int = MAX_FACES, albedo: str | None = None, photo_albedo=None) -> dict[str, Path]:
+                    max_faces: int = MAX_FACES, albedo: str | None = None, photo_albedo=None,
+                    layout: AtlasLayout | Callable[[int], AtlasLayout] | None = None) -> dict[str, Path]:
     """Bake the albedo atlas of a reconstruction folder in place; return name -> path.
 
     ``albedo`` ``network``: re-encodes ``input.png`` with ``model`` (or the checkpoint named in
@@ -313,7 +387,9 @@ def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", prog
     mesh_albedo.glb, and records the source as result.json's ``atlas_albedo``.
     ``photo_albedo``: the folder's :class:`~.photo_albedo.PhotoAlbedo` when the caller already
     has it (``reconstruct --texture``: the one it made the vertex albedo with), else rebuilt
-    from the folder's files.
+    from the folder's files. ``layout``: the geometry half of the bake made ahead
+    (:class:`AtlasLayout`), or a function of the query grid's size that returns it (waiting for
+    it where it is still being made); one that does not fit is made afresh.
     """
     import torch
 
@@ -340,9 +416,11 @@ def bake_result_dir(result_dir: str | Path, size: int = 2048, device="cpu", prog
 
             body = body_sdf_of_result(result_dir)
         fn = model_albedo_fn(model, load_image(result_dir / "input.png"), device, body)
+    if callable(layout):
+        layout = layout(query_size)
     baked = bake_albedo(surf["vertices"], surf["faces"], size=size, albedo_fn=fn,
                         vertex_albedo=surf.get("albedo"), normals=surf.get("normals"),
-                        max_faces=max_faces, query_size=query_size, progress=progress)
+                        max_faces=max_faces, query_size=query_size, progress=progress, layout=layout)
     offset = record.get("upright_offset")
     tf = upright_transform(offset) if offset is not None else None
     # The atlas npz keeps camera-frame vertices (relight and composite work in that frame).

@@ -188,3 +188,28 @@ def test_unwrap_in_bands_keeps_every_face_and_overlaps_no_chart(parts):
     face_id, _ = rasterize_uv(uv, af, 1024)
     covered = (face_id >= 0).mean()
     assert area > 0.3 and covered == pytest.approx(area, rel=0.03), (area, covered)
+
+
+def test_a_layout_made_ahead_bakes_the_same_atlas():
+    """bake_albedo(layout=): the decimation and unwrap made first (as reconstruct --texture makes
+    them on its second core) give the same atlas, uvs and normals as one bake; a layout made for
+    another query grid, or for another mesh, is not used (the bake makes its own)."""
+    from phorhum_cli.texture.atlas import quadric_decimate
+    from phorhum_cli.texture.bake import decimate_for_atlas, layout_atlas
+
+    m = _sphere(sub=5)  # 20480 faces, decimated to 10000
+    one = bake_albedo(m.vertices, m.faces, size=256, albedo_fn=albedo, normals=m.vertex_normals, query_size=128)
+    lay = layout_atlas(decimate_for_atlas(m.vertices, m.faces), 256, 128)
+    two = bake_albedo(m.vertices, m.faces, size=256, albedo_fn=albedo, normals=m.vertex_normals, query_size=128,
+                      layout=lay)
+    assert len(two.faces) == 10000
+    for a, b in ((one.vertices, two.vertices), (one.uv, two.uv), (one.texture, two.texture), (one.normals, two.normals)):
+        assert np.array_equal(a, b)
+    # the nearest-vertex transfer is the decimation's own
+    nv = quadric_decimate(m.vertices, m.faces, 10000, np.asarray(m.vertex_normals))[2]
+    assert np.array_equal(np.asarray(m.vertex_normals)[lay.nearest], nv)
+    assert not lay.fits(m.vertices, m.faces, 256, 256, 10000)  # another query grid
+    other = _sphere(sub=4)
+    assert not lay.fits(other.vertices, other.faces, 256, 128, 10000)
+    three = bake_albedo(other.vertices, other.faces, size=256, albedo_fn=albedo, query_size=128, layout=lay)
+    assert len(three.faces) == len(other.faces)  # 5120 faces: its own, undecimated
