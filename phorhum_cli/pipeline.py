@@ -489,7 +489,6 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     if len(rec.faces) == 0:
         raise PhorhumError(f"{image_path}: the network found no surface in the volume; "
                            "check that the photo shows a person (or try without --no-detect)")
-    rig_job = rig_jobs[0] if rig_jobs else None
     from .texture.photo_albedo import attach_photo_albedo
 
     body_canonical = None if body_field is None else body_field.rest_coordinates(rec.vertices)
@@ -498,6 +497,8 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                                       forward=None if body_fit is None else body_fit.fit.params.forward,
                                       body_canonical=body_canonical)
     if atlas_jobs:  # the unwrap for the query grid the bake will use, on the other core from here
+        from concurrent.futures import ThreadPoolExecutor
+
         from .texture.bake import QUERY_SIZE, layout_atlas, photo_query_size
 
         pool, decimated = atlas_jobs
@@ -505,6 +506,23 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         qs = photo_query_size(pa, texture_size) if albedo == "photo" and pa is not None else QUERY_SIZE
         atlas_jobs.append(pool.submit(lambda: layout_atlas(decimated.result(), texture_size, qs)))
         pool.shutdown(wait=False)
+        if body_fit is not None:
+            # the avatar rigs the atlas mesh: as soon as the unwrap exists, beside the bake's
+            # albedo queries and the files (the vertices as mesh_textured_atlas.npz keeps them)
+            from .avatar.rig import rig_surface
+            from .body.photo import depth_scale
+
+            layout_job = atlas_jobs[-1]
+
+            def rig_atlas():
+                lay = layout_job.result()
+                av = lay.vertices[lay.vmap].astype(np.float32).astype(np.float64)
+                return rig_surface(body_model, body_fit.fit.params, av, lay.atlas_faces.astype(np.int64),
+                                   depth_scale(body_fit.fit.params), camera_to_upright(rec.vertices)[1])
+
+            rig_pool = ThreadPoolExecutor(1, thread_name_prefix="phorhum-rig")
+            rig_jobs.append(rig_pool.submit(rig_atlas))
+            rig_pool.shutdown(wait=False)
 
     with staged_dir(target) as tmp:
         files = {}
@@ -562,7 +580,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             from .avatar.animation import rig_result_dir
 
             t = time.perf_counter()
-            rig_result_dir(tmp, overwrite=True, body=body_model, rigged=None if rig_job is None else rig_job.result())
+            rig_result_dir(tmp, overwrite=True, body=body_model, rigged=rig_jobs[-1].result() if rig_jobs else None)
             record["files"]["avatar"] = "avatar.glb"
             record["timings"]["rig_s"] = time.perf_counter() - t
             (tmp / "result.json").write_text(json.dumps(record, indent=1))

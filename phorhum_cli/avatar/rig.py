@@ -219,8 +219,9 @@ def rig_result(result_dir: str | Path, body=None, cfg: SkinConfig = SkinConfig()
     body.json, the body's pose first refitted to the surface (``refine``). MeshError if the
     folder is not a result or has no body.
 
-    ``rigged``: :func:`rig_surface` already run on this folder's untextured surface and body (by
-    ``reconstruct``, in a worker thread); only the colours are added. Ignored for the atlas mesh."""
+    ``rigged``: :func:`rig_surface` already run on this folder's body and on the mesh this call
+    rigs (the atlas mesh where it is textured, else the surface; by ``reconstruct``, in a worker
+    thread); only the colours (or the atlas) are added."""
     from ..body.model import get_body
     from ..body.params import read_body
     from ..texture.bake import read_result_dir
@@ -248,7 +249,7 @@ def rig_result(result_dir: str | Path, body=None, cfg: SkinConfig = SkinConfig()
     else:
         v_cam, faces, uv = surf["vertices"].astype(np.float64), surf["faces"].astype(np.int64), None
     body = get_body() if body is None else body
-    if rigged is not None and not use_tex:
+    if rigged is not None:
         if len(rigged.source) == 0 or int(rigged.source.max()) >= len(v_cam):
             raise MeshError(f"{result_dir}: the prepared rig does not belong to this surface")
         av = rigged

@@ -85,6 +85,28 @@ def test_residual_off_gives_the_body(body_ckpt, tmp_path, monkeypatch):
     assert _glb_binary(again / "avatar.glb") == _glb_binary(d / "avatar.glb")
 
 
+def test_textured_avatar_rigged_ahead_is_the_folder_rigged_afresh(body_ckpt, tmp_path):
+    """reconstruct --texture makes the bake's unwrap and rigs the atlas mesh on the second core
+    (pipeline.reconstruct): the avatar is the one rigging the finished folder gives, and the
+    atlas the one baking the folder again gives."""
+    import shutil
+
+    from phorhum_cli.avatar.animation import rig_result_dir
+    from phorhum_cli.pipeline import reconstruct
+    from phorhum_cli.texture import bake_result_dir
+
+    rec = reconstruct(PHOTO, tmp_path, checkpoint=body_ckpt, resolution=64, texture=True, texture_size=256)
+    d = Path(rec["out_dir"])
+    assert rec["files"]["avatar"] == "avatar.glb" and (d / "mesh_textured_atlas.npz").exists()
+    again = tmp_path / "again"
+    shutil.copytree(d, again)
+    bake_result_dir(again, size=256)
+    a, b = np.load(d / "mesh_textured_atlas.npz"), np.load(again / "mesh_textured_atlas.npz")
+    assert all(np.array_equal(a[k], b[k]) for k in ("vertices", "faces", "uv"))
+    rig_result_dir(again, overwrite=True)
+    assert _glb_binary(again / "avatar.glb") == _glb_binary(d / "avatar.glb")
+
+
 def _glb_binary(path: Path) -> bytes:
     """The BIN chunk of a .glb (vertices, weights, colours; the JSON chunk also holds timings)."""
     import struct
