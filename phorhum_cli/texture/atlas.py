@@ -154,7 +154,16 @@ def unwrap(vertices: np.ndarray, faces: np.ndarray, size: int, padding: int = 4,
     return np.concatenate(vmaps), out_f, np.concatenate(uvs)
 
 
-def rasterize_uv(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = 20000
+RASTER_CHUNK = 2000
+"""Faces per vectorised batch of the UV rasterisers. 20,000 until 2026-12-21: each batch's
+(face, texel) arrays then ran to tens of MB, and on ``reconstruct --texture``'s worker thread
+(whose glibc heap is unmapped whenever it empties) every batch faulted them in again: the
+1024² query grid of the README photo's atlas took 0.63 s, 0.74 s of it system time, against
+0.28 s and 0.08 s in batches of 2,000 (the same texels and barycentrics; on the main thread
+0.29-0.38 s either way)."""
+
+
+def rasterize_uv(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = RASTER_CHUNK
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Return which face covers each texel centre and where: (face (S, S) int64, -1 = none;
     bary (S, S, 3) float32).
@@ -194,7 +203,7 @@ def rasterize_uv(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = 2000
     return face_id.reshape(S, S), bary.reshape(S, S, 3)
 
 
-def rasterize_uv_conservative(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = 20000
+def rasterize_uv_conservative(uv: np.ndarray, faces: np.ndarray, size: int, chunk: int = RASTER_CHUNK
                               ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`rasterize_uv`, but every texel whose square a face touches gets a sample: the
     point of the nearest face closest to the texel's centre (inside a face: the centre itself).
