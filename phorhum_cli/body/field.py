@@ -8,8 +8,8 @@ besides the paper's inputs, the body features of this module at x:
 * ``r``  that point's position on the rest-pose, mean-shape body (Anny's A-pose, metres,
          centred): the same for a sleeve whatever the arm's pose, so garments are learnt once.
 
-Closest points come from Warp's BVH (``wp.mesh_query_point``, sign from the face normal; the
-posed Anny body is watertight). The distance stays differentiable in x without
+Closest points come from Warp's BVH (``wp.mesh_query_point``; inside or outside by a majority
+vote of three axis-aligned rays, as Warp documents it; the posed Anny body is watertight). The distance stays differentiable in x without
 differentiating Warp: ``d = sign * |x - c|`` with the closest point c held fixed, whose
 gradient is the exact distance gradient.
 """
