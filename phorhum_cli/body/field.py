@@ -9,9 +9,9 @@ besides the paper's inputs, the body features of this module at x:
          centred): the same for a sleeve whatever the arm's pose, so garments are learnt once.
 
 Closest points come from Warp's BVH (``wp.mesh_query_point``; inside or outside by a majority
-vote of three axis-aligned rays, as Warp documents it; the posed Anny body is watertight). The distance stays differentiable in x without
-differentiating Warp: ``d = sign * |x - c|`` with the closest point c held fixed, whose
-gradient is the exact distance gradient.
+vote of three axis-aligned rays, as Warp documents it; the posed Anny body is watertight). The
+distance stays differentiable in x without differentiating Warp: ``d = sign * |x - c|`` with the
+closest point c held fixed, whose gradient is the exact distance gradient.
 """
 from __future__ import annotations
 
