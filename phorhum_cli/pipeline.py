@@ -449,9 +449,9 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     def start_rig(vertices: np.ndarray, faces: np.ndarray) -> None:
         # The avatar's geometry (pose refit, cut, weights) needs only the surface and the body:
         # rig it on the other core from here on, while the colour pass, the photo albedo, the
-        # files and the previews are made (the textured path rigs the baked atlas mesh instead,
-        # after the bake). Started before the colour pass, not after it: the main thread waited
-        # ~0.7 s for the rig at the end otherwise.
+        # files and the previews are made (the textured path rigs the atlas mesh instead, once
+        # its unwrap exists: rig_atlas below). Started before the colour pass, not after it: the
+        # main thread waited ~0.7 s for the rig at the end otherwise.
         from concurrent.futures import ThreadPoolExecutor
 
         from .avatar.rig import rig_surface
@@ -576,7 +576,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             record["files"].update({k: Path(v).name for k, v in baked.items()})
             record["timings"]["bake_s"] = time.perf_counter() - t
             (tmp / "result.json").write_text(json.dumps(record, indent=1))
-        if body_fit is not None:  # the reconstruction rigged with its body (after the bake: it uses the atlas)
+        if body_fit is not None:  # the reconstruction rigged with its body (textured: the atlas mesh)
             from .avatar.animation import rig_result_dir
 
             t = time.perf_counter()
