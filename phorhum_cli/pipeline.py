@@ -444,43 +444,33 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         from .geometry.silhouette import photo_matte
 
         silhouette = photo_matte(crop_mask, crop_info["transform"], image.shape)
-    rig_jobs: list = []
+    # Work that needs the surface but no colour runs on the other core from the moment the
+    # surface exists, in one worker thread (futures by name): untextured, the avatar's geometry
+    # (pose refit, cut, weights), rigged while the colour pass, the photo albedo, the files and
+    # the previews are made (started before the colour pass: the main thread waited ~0.7 s for
+    # it at the end otherwise); with --texture, the bake's geometry half (quadric decimation,
+    # then xatlas's unwrap, native code that releases the GIL) and then the avatar rigged on the
+    # atlas mesh it makes.
+    ahead: dict = {}
 
-    def start_rig(vertices: np.ndarray, faces: np.ndarray) -> None:
-        # The avatar's geometry (pose refit, cut, weights) needs only the surface and the body:
-        # rig it on the other core from here on, while the colour pass, the photo albedo, the
-        # files and the previews are made (the textured path rigs the atlas mesh instead, once
-        # its unwrap exists: rig_atlas below). Started before the colour pass, not after it: the
-        # main thread waited ~0.7 s for the rig at the end otherwise.
+    def on_surface(vertices: np.ndarray, faces: np.ndarray) -> None:
+        if not texture and body_fit is None:
+            return
         from concurrent.futures import ThreadPoolExecutor
 
+        ahead["pool"] = pool = ThreadPoolExecutor(1, thread_name_prefix="phorhum-ahead")
+        if texture:
+            from .texture.bake import MAX_FACES, decimate_for_atlas
+
+            ahead["decimated"] = pool.submit(decimate_for_atlas, vertices.copy(), faces.copy(), MAX_FACES)
+            return  # the unwrap follows once the photo albedo has said how fine the query grid is
         from .avatar.rig import rig_surface
         from .body.photo import depth_scale
 
-        pool = ThreadPoolExecutor(1, thread_name_prefix="phorhum-rig")
-        rig_jobs.append(pool.submit(rig_surface, body_model, body_fit.fit.params,
-                                    vertices.astype(np.float64), faces.astype(np.int64),
-                                    depth_scale(body_fit.fit.params), camera_to_upright(vertices)[1]))
+        ahead["rig"] = pool.submit(rig_surface, body_model, body_fit.fit.params, vertices.astype(np.float64),
+                                   faces.astype(np.int64), depth_scale(body_fit.fit.params),
+                                   camera_to_upright(vertices)[1])
         pool.shutdown(wait=False)  # the job still runs; its result (or error) is taken below
-
-    atlas_jobs: list = []
-
-    def start_atlas(vertices: np.ndarray, faces: np.ndarray) -> None:
-        # The bake's geometry half (quadric decimation, then xatlas's unwrap, both native code
-        # that releases the GIL) needs no colour: made on the other core while the colour pass,
-        # the photo albedo and the files are made, instead of on the main thread in the bake.
-        from concurrent.futures import ThreadPoolExecutor
-
-        from .texture.bake import MAX_FACES, decimate_for_atlas
-
-        pool = ThreadPoolExecutor(1, thread_name_prefix="phorhum-atlas")
-        atlas_jobs.extend([pool, pool.submit(decimate_for_atlas, vertices.copy(), faces.copy(), MAX_FACES)])
-
-    def on_surface(vertices: np.ndarray, faces: np.ndarray) -> None:
-        if texture:
-            start_atlas(vertices, faces)
-        elif body_fit is not None:
-            start_rig(vertices, faces)
 
     rec = reconstruct_image(model, crop, mesh_cfg, dev, progress, body=body_field, silhouette=silhouette,
                             on_surface=on_surface)
@@ -496,33 +486,25 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                                       None if crop_info is None else crop_mask, albedo,
                                       forward=None if body_fit is None else body_fit.fit.params.forward,
                                       body_canonical=body_canonical)
-    if atlas_jobs:  # the unwrap for the query grid the bake will use, on the other core from here
-        from concurrent.futures import ThreadPoolExecutor
-
+    if "decimated" in ahead:  # the unwrap for the query grid the bake will use, then the avatar
         from .texture.bake import QUERY_SIZE, layout_atlas, photo_query_size
 
-        pool, decimated = atlas_jobs
+        pool, decimated = ahead["pool"], ahead["decimated"]
         pa = photo_parts.get("photo_albedo")
         qs = photo_query_size(pa, texture_size) if albedo == "photo" and pa is not None else QUERY_SIZE
-        atlas_jobs.append(pool.submit(lambda: layout_atlas(decimated.result(), texture_size, qs)))
-        pool.shutdown(wait=False)
+        ahead["layout"] = layout = pool.submit(lambda: layout_atlas(decimated.result(), texture_size, qs))
         if body_fit is not None:
-            # the avatar rigs the atlas mesh: as soon as the unwrap exists, beside the bake's
-            # albedo queries and the files (the vertices as mesh_textured_atlas.npz keeps them)
             from .avatar.rig import rig_surface
             from .body.photo import depth_scale
 
-            layout_job = atlas_jobs[-1]
-
-            def rig_atlas():
-                lay = layout_job.result()
+            def rig_atlas():  # the atlas mesh's vertices as mesh_textured_atlas.npz keeps them
+                lay = layout.result()
                 av = lay.vertices[lay.vmap].astype(np.float32).astype(np.float64)
                 return rig_surface(body_model, body_fit.fit.params, av, lay.atlas_faces.astype(np.int64),
                                    depth_scale(body_fit.fit.params), camera_to_upright(rec.vertices)[1])
 
-            rig_pool = ThreadPoolExecutor(1, thread_name_prefix="phorhum-rig")
-            rig_jobs.append(rig_pool.submit(rig_atlas))
-            rig_pool.shutdown(wait=False)
+            ahead["rig"] = pool.submit(rig_atlas)  # after the layout, in the same worker
+        pool.shutdown(wait=False)
 
     with staged_dir(target) as tmp:
         files = {}
@@ -571,7 +553,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             t = time.perf_counter()
             baked = bake_result_dir(tmp, size=texture_size, device=dev, progress=progress, model=model,
                                     albedo=albedo, photo_albedo=photo_parts["photo_albedo"],
-                                    layout=atlas_jobs[-1].result() if atlas_jobs else None)
+                                    layout=ahead["layout"].result() if "layout" in ahead else None)
             record["atlas_albedo"] = albedo
             record["files"].update({k: Path(v).name for k, v in baked.items()})
             record["timings"]["bake_s"] = time.perf_counter() - t
@@ -580,7 +562,8 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
             from .avatar.animation import rig_result_dir
 
             t = time.perf_counter()
-            rig_result_dir(tmp, overwrite=True, body=body_model, rigged=rig_jobs[-1].result() if rig_jobs else None)
+            rig_result_dir(tmp, overwrite=True, body=body_model,
+                           rigged=ahead["rig"].result() if "rig" in ahead else None)
             record["files"]["avatar"] = "avatar.glb"
             record["timings"]["rig_s"] = time.perf_counter() - t
             (tmp / "result.json").write_text(json.dumps(record, indent=1))

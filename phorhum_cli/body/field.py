@@ -126,8 +126,7 @@ class BodySDF:
         finite = np.isfinite(p).all(1)
         if not finite.all():  # a ray that left the volume: never hand Warp's BVH a NaN
             p = np.where(finite[:, None], p, np.float32(1e3))
-        c, nrm, can, s, hit = self._query(p)
-        return c, nrm, can, s, hit
+        return self._query(p)
 
     def rest_coordinates(self, points: np.ndarray) -> np.ndarray:
         """points (N, 3) -> (N, 3) float32: the rest-pose (canonical) coordinates of the body's
