@@ -151,6 +151,17 @@ class FitConfig:
     keypoint error 10.9 -> 8.1 px, facing right 58 -> 60 of 60; on the 25 test-split examples
     44.9 -> 48.8 mm and 0.591 -> 0.593 (two back views in long dresses fit worse); over all 85
     46.7 -> 44.1 mm. README "Body fit" has the variants tried."""
+    landmark_brighten: float = 0.25
+    """Where the person's median luminance in MediaPipe's matte is below this
+    (``detect.exposure.DARK_PERSON``), also run MediaPipe on the crop brightened by a gamma curve,
+    and let that run fill in the landmarks the first one does not see
+    (``landmarks.detect_landmarks(brighten_below=...)``); 0: off. MediaPipe misses the legs of a
+    person in dark clothes in a dark picture (fit-set person 9: one of eight leg landmarks seen,
+    166 px off; brightened, eight, 6 px off) and finds nobody in an underexposed photo
+    (``examples/pifu_ryota.png`` at 5 % exposure). On the 60 fit-set people (34 of whom are
+    darker than 0.25): PA-MPJPE 39.6 -> 38.6 mm (side views 48.1 -> 46.2), Procrustes IoU
+    0.631 -> 0.634, 2D keypoint error 8.0 -> 7.1 px; person 9 87 -> 46 mm, the worst change
+    +6.6 mm (person 28)."""
     prior_pose: tuple[tuple[str, tuple[float, float, float]], ...] = (
         ("upperarm01.L", (0.0, 0.3, 0.0)), ("upperarm01.R", (0.0, -0.3, 0.0)),
         ("lowerarm01.L", (-0.25, 0.0, 0.0)), ("lowerarm01.R", (-0.25, 0.0, 0.0)))

@@ -108,6 +108,13 @@ def _pose_arrays(res) -> tuple[np.ndarray, np.ndarray] | None:
     return lm, wl
 
 
+BRIGHT_FILL_BELOW = 0.5
+"""The brightened run of a dark person fills in only the landmarks the crop's own run sees less
+than this (``detect_landmarks(brighten_below=...)``). Averaging the two runs or taking the more
+visible one, as for the mirrored run, fitted three of the 60 fit-set people 35-90 mm worse in
+PA-MPJPE (the brightened run put a dress's legs mid-skirt) for gains of 4-10 mm on others."""
+
+
 def _merge_mirrored(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Combine the landmarks of the crop (``a``) and of the mirrored crop (``b``, still in the
     mirrored frame): each landmark the mean of the two where they agree (FLIP_AGREE), else the
@@ -119,12 +126,25 @@ def _merge_mirrored(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.nd
     ``a`` is used, so one labelling holds for the whole skeleton (mixing the two gave a body
     with a left shoulder and a right hip on the same side); which labelling is the person's true
     left is the fitter's facing decision, as without the mirrored run."""
+    return _merge_runs(a, b, mirrored=True)
+
+
+def _merge_runs(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray],
+                mirrored: bool = False, fill_below: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Combine two landmark sets of one person, (33, 3) crop landmarks [x, y, visibility] and
+    (33, 3) world landmarks each: the mean where they agree within FLIP_AGREE, else the more
+    visible one, under whichever of ``b``'s two left/right labellings lies closer to ``a``.
+    ``mirrored``: ``b`` is of the mirrored crop (its x and labels are mirrored back first).
+    ``fill_below``: ``b`` only fills in the landmarks ``a`` sees less than this (where ``b`` sees
+    them better); every other landmark is ``a``'s own, not averaged."""
     lm_a, wl_a = a
     best = None
-    for perm in (_BLAZE_MIRROR, np.arange(33)):
+    perms = (_BLAZE_MIRROR, np.arange(33)) if mirrored else (np.arange(33), _BLAZE_MIRROR)
+    for perm in perms:
         lm_b, wl_b = b[0][perm].copy(), b[1][perm].copy()
-        lm_b[:, 0] = 1.0 - lm_b[:, 0]
-        wl_b[:, 0] = -wl_b[:, 0]
+        if mirrored:
+            lm_b[:, 0] = 1.0 - lm_b[:, 0]
+            wl_b[:, 0] = -wl_b[:, 0]
         seen = np.minimum(lm_a[11:, 2], lm_b[11:, 2]) > 0.5  # the body's landmarks (not the face)
         w = seen if seen.any() else np.ones_like(seen)
         cost = float((np.linalg.norm(lm_a[11:, :2] - lm_b[11:, :2], axis=1) * w).sum() / w.sum())
@@ -133,33 +153,58 @@ def _merge_mirrored(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.nd
     _, lm_b, wl_b = best
     agree = np.linalg.norm(2.0 * (lm_a[:, :2] - lm_b[:, :2]), axis=1) <= FLIP_AGREE  # NDC distance
     pick_a = lm_a[:, 2] >= lm_b[:, 2]
+    if fill_below is not None:
+        pick_a |= lm_a[:, 2] >= fill_below
+        agree[:] = False
     lm = np.where(agree[:, None], 0.5 * (lm_a + lm_b), np.where(pick_a[:, None], lm_a, lm_b))
     wl = np.where(agree[:, None], 0.5 * (wl_a + wl_b), np.where(pick_a[:, None], wl_a, wl_b))
     return lm, wl
 
 
-def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = False) -> Landmarks:
+def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = False,
+                     brighten_below: float = 0.0) -> Landmarks:
     """Run MediaPipe Pose (full model, static image) on a square crop (S, S, 3) uint8.
 
     ``flip``: also run it on the mirrored crop and combine the two (test-time augmentation,
-    :func:`_merge_mirrored`; twice the landmark time). Raises NoPersonError when Pose finds
-    nobody or too few keypoints to fit a body.
+    :func:`_merge_mirrored`; twice the landmark time). ``brighten_below``: where the person's
+    median luminance (``detect.exposure.person_luminance``, in MediaPipe's own matte) is below it,
+    also run it (mirrored too with ``flip``) on the crop brightened to ``exposure.DARK_TARGET``
+    (``exposure.brightened``): that run only fills in the landmarks the first one does not see
+    (:data:`BRIGHT_FILL_BELOW`, :func:`_merge_runs`), and the matte is the larger of the two. Raises NoPersonError when Pose finds nobody or too few keypoints to
+    fit a body.
     """
+    from ..detect.exposure import brightened, person_luminance
     from ..detect.people import _mp
     from ..io.native import quiet_native_stderr
 
     S = int(crop_rgb.shape[0])
     mp = _mp()
+
+    def run(pose, img):  # -> ((33, 3), (33, 3)) landmarks or None, segmentation mask or None
+        res = pose.process(np.ascontiguousarray(img))
+        found = _pose_arrays(res)
+        if found is not None and flip:
+            mirrored = _pose_arrays(pose.process(np.ascontiguousarray(img[:, ::-1])))
+            if mirrored is not None:
+                found = _merge_mirrored(found, mirrored)
+        seg = None if res.segmentation_mask is None else np.asarray(res.segmentation_mask, np.float32)
+        return found, seg
+
     with quiet_native_stderr(), mp.solutions.pose.Pose(
             static_image_mode=True, enable_segmentation=True, model_complexity=1,
             min_detection_confidence=0.5) as pose:
-        res = pose.process(np.ascontiguousarray(crop_rgb))
-        mirrored = _pose_arrays(pose.process(np.ascontiguousarray(crop_rgb[:, ::-1]))) if flip else None
-    found = _pose_arrays(res)
+        found, mask = run(pose, crop_rgb)
+        if brighten_below > 0.0:
+            lum = person_luminance(crop_rgb, mask)
+            if lum < brighten_below:
+                lit, lit_mask = run(pose, brightened(crop_rgb, lum))
+                if lit is not None:
+                    found = lit if found is None else _merge_runs(found, lit, fill_below=BRIGHT_FILL_BELOW)
+                    mask = lit_mask if mask is None or lit_mask is None else np.maximum(mask, lit_mask)
     if found is None:
         raise NoPersonError(f"{name}: MediaPipe Pose found no body landmarks; pass a photo with one clearly "
                             "visible, mostly upright person")
-    lm, wl = found if mirrored is None else _merge_mirrored(found, mirrored)  # (33, 3) each
+    lm, wl = found  # (33, 3) each
     have = BLAZE_OF_KEYPOINT >= 0
     idx = np.where(have, BLAZE_OF_KEYPOINT, 0)
     ndc = np.where(have[:, None], lm[idx, :2] * 2.0 - 1.0, 0.0)
@@ -171,5 +216,4 @@ def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = Fal
     if int((vis > 0.5).sum()) < MIN_VISIBLE:
         raise NoPersonError(f"{name}: only {int((vis > 0.5).sum())} body landmarks are clearly visible "
                             f"(need {MIN_VISIBLE}); pass a photo that shows more of the person")
-    mask = None if res.segmentation_mask is None else np.asarray(res.segmentation_mask, np.float32)
     return Landmarks(ndc=ndc, visibility=vis, world=world, mask=mask, size=S)

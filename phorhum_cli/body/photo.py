@@ -52,7 +52,8 @@ def fit_crop(body: AnnyBody, crop_rgb: np.ndarray, mask: np.ndarray | None = Non
     ``transform`` (``detect``'s) and the original photo's ``image_shape``, those outside the photo
     (in the crop's padding), and always those of parts :func:`unseen_parts` finds missing."""
     t0 = time.perf_counter()
-    lm = calibrate(detect_landmarks(crop_rgb, name, flip=cfg.landmark_flip), scale=cfg.landmark_calibration)
+    lm = calibrate(detect_landmarks(crop_rgb, name, flip=cfg.landmark_flip,
+                                       brighten_below=cfg.landmark_brighten), scale=cfg.landmark_calibration)
     t_lm = time.perf_counter() - t0
     lm = drop_unseen(lm, transform, image_shape, cfg.min_visibility)
     if mask is None and lm.mask is not None:  # the landmark model's own, refined as detect refines its matte

@@ -136,6 +136,32 @@ def _pose(image_rgb: np.ndarray, pose) -> tuple[np.ndarray | None, np.ndarray | 
     return lm, mask
 
 
+def _pose_brightened(image_rgb: np.ndarray, pose, lm: np.ndarray | None,
+                     mask: np.ndarray | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """:func:`_pose`'s result, completed where the person (or, when Pose found nobody, the whole
+    photo) is darker than ``exposure.DARK_PERSON`` by Pose's result on the photo brightened by
+    ``exposure.brightened``: in a dark photo Pose misses the legs of a person in dark clothes, or
+    the person altogether. The brightened run only fills in the landmarks the first one does not
+    see (visibility below ``VISIBLE``; all of them when it found nobody), and its matte is joined
+    with the first one's."""
+    from .exposure import DARK_PERSON, brightened, person_luminance
+
+    step = max(1, max(image_rgb.shape[:2]) // 512)  # the luminance of a large photo from ~512² samples
+    small = image_rgb[::step, ::step]
+    lum = person_luminance(small, None if mask is None else mask[::step, ::step])
+    if lum >= DARK_PERSON:
+        return lm, mask
+    lm_b, mask_b = _pose(brightened(image_rgb, lum), pose)
+    if lm_b is None:
+        return lm, mask
+    if lm is not None:
+        keep = (lm[:, 3] > VISIBLE) | (lm[:, 3] >= lm_b[:, 3])
+        lm_b = np.where(keep[:, None], lm, lm_b)
+    if mask is not None and mask_b is not None:
+        mask_b = np.maximum(mask, mask_b)
+    return lm_b, mask_b
+
+
 def _person_from_pose(lm: np.ndarray, mask: np.ndarray | None, H: int, W: int,
                       mask_threshold: float = 0.5) -> Person | None:
     """Combine landmarks and the soft mask into a Person; None if neither is usable."""
@@ -225,6 +251,7 @@ def _detect_mp(mp, image_rgb: np.ndarray, multi: bool) -> list[Person]:
                                 model_complexity=1, min_detection_confidence=0.5) as pose:
         if not multi:
             lm, mask = _pose(image_rgb, pose)
+            lm, mask = _pose_brightened(image_rgb, pose, lm, mask)
             if lm is None:
                 return []
             p = _person_from_pose(lm, mask, H, W)
