@@ -130,31 +130,72 @@ def background_colour(image_rgb: np.ndarray, mask: np.ndarray | None) -> np.ndar
 
 
 def warp_window(image: np.ndarray, window: tuple[float, float, float], size: int,
-                fill, interpolation=None) -> tuple[np.ndarray, dict]:
-    """Resample the square ``window`` of ``image`` to (size, size): -> (crop, transform dict)."""
+                fill, interpolation=None, source_scale: tuple[float, float] = (1.0, 1.0)) -> tuple[np.ndarray, dict]:
+    """Resample the square ``window`` of ``image`` to (size, size): -> (crop, transform dict).
+
+    ``source_scale`` (kx, ky): ``image`` is the photo the window was chosen in, resized by these
+    factors (``cv2.resize`` to (round(W kx), round(H ky))); the window and the returned transform
+    stay in that photo's pixels, so the crop is the same as the full photo's up to the
+    resampling."""
     import cv2
 
     x0, y0, side = window
     s = size / side
-    M = np.array([[s, 0.0, -x0 * s], [0.0, s, -y0 * s]], np.float64)
+    kx, ky = source_scale
+    # pixel centres: x in the photo is (x_r + 0.5) / kx - 0.5 in the resized image
+    M = np.array([[s / kx, 0.0, s * (0.5 / kx - 0.5 - x0)], [0.0, s / ky, s * (0.5 / ky - 0.5 - y0)]], np.float64)
+    step = s / max(min(kx, ky), 1e-12)  # crop pixels per source pixel
     if interpolation is None:
-        interpolation = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
+        interpolation = cv2.INTER_AREA if step < 1 else cv2.INTER_LINEAR
     if interpolation == cv2.INTER_AREA:
         # warpAffine has no area filter: pre-blur by the downscale factor instead.
-        sigma = 0.5 / s if s < 0.7 else 0
+        sigma = 0.5 / step if step < 0.7 else 0
         src = cv2.GaussianBlur(image, (0, 0), sigma) if sigma else image
         interpolation = cv2.INTER_LINEAR
     else:
         src = image
-    if np.ndim(fill) == 0:
-        fill = float(fill)
+    if fill is None:
+        border, value = cv2.BORDER_REPLICATE, 0.0
+    elif np.ndim(fill) == 0:
+        border, value = cv2.BORDER_CONSTANT, float(fill)
     else:
-        fill = tuple(float(v) for v in fill)
-    out = cv2.warpAffine(src, M, (size, size), flags=interpolation, borderMode=cv2.BORDER_CONSTANT,
-                         borderValue=fill)
+        border, value = cv2.BORDER_CONSTANT, tuple(float(v) for v in fill)
+    out = cv2.warpAffine(src, M, (size, size), flags=interpolation, borderMode=border, borderValue=value)
     tf = {"scale": float(s), "offset": [float(-x0 * s), float(-y0 * s)],
           "window": [float(x0), float(y0), float(side)], "size": int(size)}
     return out, tf
+
+
+WORK_SCALE = 2.0
+"""A photo much larger than its crop is matted and cut out at this many times the crop's
+resolution (area-averaged first), not at its own: a 3024 x 4032 phone photo's refined matte,
+white background and anti-aliasing blur at full resolution took 1.4 s for a 512² crop."""
+WORK_MIN_SIDE = 1024
+"""Photos up to this side (longest, pixels) are always cut out at their own resolution."""
+
+
+def _working_copy(image_rgb: np.ndarray, scale: float) -> tuple[np.ndarray, tuple[float, float]]:
+    """The photo area-averaged to ``scale`` times its size, and the (kx, ky) it was resized by;
+    the photo itself, (1, 1), where that would not halve it or the photo is at most
+    ``WORK_MIN_SIDE`` (the work is cheap there, and the shipped examples keep their crops)."""
+    import cv2
+
+    H, W = image_rgb.shape[:2]
+    if scale >= 0.5 or max(H, W) <= WORK_MIN_SIDE:
+        return image_rgb, (1.0, 1.0)
+    w, h = max(16, round(W * scale)), max(16, round(H * scale))
+    return cv2.resize(image_rgb, (w, h), interpolation=cv2.INTER_AREA), (w / W, h / H)
+
+
+def _resized_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A person's matte (any resolution of the photo) at ``shape`` (h, w)."""
+    import cv2
+
+    m = np.asarray(mask, np.float32)
+    if m.shape == tuple(shape):
+        return m
+    interp = cv2.INTER_AREA if m.shape[0] > shape[0] else cv2.INTER_LINEAR
+    return np.clip(cv2.resize(m, (shape[1], shape[0]), interpolation=interp), 0.0, 1.0)
 
 
 def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
@@ -179,32 +220,31 @@ def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
     H, W = image_rgb.shape[:2]
     full_h, partial = estimate_full_height(person, H)
     window = crop_window(person.box, full_h, frac, partial)
-    src = image_rgb
-    person_mask = None if person.mask is None else refine_matte(image_rgb, person.mask, matte_cfg)
+    # a photo far larger than the crop: matted and cut out from its copy at WORK_SCALE times the
+    # crop's resolution (the window and the transform stay in the photo's pixels)
+    work, k = _working_copy(image_rgb, WORK_SCALE * size / window[2])
+    person_mask = (None if person.mask is None else
+                   refine_matte(work, _resized_mask(person.mask, work.shape[:2]), matte_cfg))
+    src = work
     if matte and person_mask is not None:
         a = person_mask[..., None]
-        src = (image_rgb * a + 255.0 * (1 - a)).astype(np.uint8)
+        src = (work * a + 255.0 * (1 - a)).astype(np.uint8)
         fill = (255, 255, 255)
     elif pad == "white":
         fill = (255, 255, 255)
     elif pad == "edge":
         fill = None
     elif pad == "background":
-        fill = tuple(int(v) for v in background_colour(image_rgb, person_mask))
+        fill = tuple(int(v) for v in background_colour(work, person_mask))
     else:
         raise ConfigError(f"pad {pad!r} must be one of background, white, edge")
     if fill is None:
-        x0, y0, side = window
-        s = size / side
-        M = np.array([[s, 0, -x0 * s], [0, s, -y0 * s]], np.float64)
-        crop = cv2.warpAffine(src, M, (size, size), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        tf = {"scale": float(s), "offset": [float(-x0 * s), float(-y0 * s)],
-              "window": [float(x0), float(y0), float(side)], "size": int(size)}
+        crop, tf = warp_window(src, window, size, None, cv2.INTER_LINEAR, source_scale=k)
     else:
-        crop, tf = warp_window(src, window, size, fill)
+        crop, tf = warp_window(src, window, size, fill, source_scale=k)
     mask = None
     if person_mask is not None:
-        mask, _ = warp_window(person_mask, window, size, 0.0, cv2.INTER_LINEAR)
+        mask, _ = warp_window(person_mask, window, size, 0.0, cv2.INTER_LINEAR, source_scale=k)
     return CropResult(crop=crop, box=tuple(float(v) for v in person.box), transform=tf, mask=mask,
                       full_height=float(full_h), partial=bool(partial), method=person.method,
                       extra={"score": round(person.score, 3)})

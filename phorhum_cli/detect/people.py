@@ -39,7 +39,9 @@ class Person:
     score: float
     """Detection confidence in [0, 1]."""
     mask: np.ndarray | None = None
-    """(H, W) float32 in [0, 1]: this person's silhouette over the whole photo, or None."""
+    """(h, w) float32 in [0, 1]: this person's silhouette over the whole photo, or None; at the
+    photo's resolution (H, W) or, for a photo larger than ``DETECT_MAX_SIDE``, at the reduced one
+    detection ran at (same aspect; ``crop.crop_from_person`` resizes it)."""
     landmarks: np.ndarray | None = None
     """(33, 4) float: x, y (pixels), z (relative), visibility per BlazePose landmark, or None."""
     method: str = "mediapipe-pose"
@@ -242,7 +244,41 @@ def detect_people(image_rgb: np.ndarray, multi: bool = False) -> list[Person]:
         return people if multi else people[:1]
 
     with _quiet_native_stderr():
-        return _detect_mp(mp, image_rgb, multi)
+        if multi:
+            return _detect_mp(mp, image_rgb, multi)
+        return _detect_reduced(mp, image_rgb)
+
+
+DETECT_MAX_SIDE = 1536
+"""The single-person detector sees a photo larger than this (longest side, pixels) area-averaged
+to it: Pose reads a 256² region of interest and a 256² segmentation whatever the photo's size,
+and a 3024 x 4032 phone photo cost 0.4-0.8 s at full resolution (its matte upsampled to 12 MP,
+the connected components over it). Boxes and landmarks come back in the photo's pixels."""
+
+
+def _detect_reduced(mp, image_rgb: np.ndarray) -> list[Person]:
+    """:func:`_detect_mp` (one person) on the photo reduced to ``DETECT_MAX_SIDE``: -> people in
+    the photo's pixel coordinates, masks at the reduced resolution."""
+    import cv2
+
+    H, W = image_rgb.shape[:2]
+    k = DETECT_MAX_SIDE / max(H, W)
+    if k >= 1.0:
+        return _detect_mp(mp, image_rgb, False)
+    small = cv2.resize(image_rgb, (max(1, round(W * k)), max(1, round(H * k))), interpolation=cv2.INTER_AREA)
+    sx, sy = W / small.shape[1], H / small.shape[0]  # edge to edge, as cv2.resize maps them
+    people = []
+    for p in _detect_mp(mp, small, False):
+        x0, y0, x1, y1 = p.box
+        lm = None
+        if p.landmarks is not None:
+            lm = p.landmarks.copy()
+            lm[:, 0] *= sx
+            lm[:, 1] *= sy
+            lm[:, 2] *= sx  # Pose's z is in the units of x
+        people.append(Person(box=(x0 * sx, y0 * sy, min(float(W), x1 * sx), min(float(H), y1 * sy)),
+                             score=p.score, mask=p.mask, landmarks=lm, method=p.method, extra=p.extra))
+    return people
 
 
 def _detect_mp(mp, image_rgb: np.ndarray, multi: bool) -> list[Person]:

@@ -166,3 +166,75 @@ def test_detect_cli_no_person_exit_2(tmp_path):
     assert r.returncode == 2
     assert "wall.png: no person found" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def _smooth_photo(H: int, W: int) -> np.ndarray:
+    """A smooth colour pattern (H, W, 3) uint8 with a dark ellipse 'person' in the middle."""
+    y, x = np.mgrid[0:H, 0:W].astype(np.float32)
+    img = np.stack([128 + 90 * np.sin(x / W * 5.0), 128 + 90 * np.cos(y / H * 4.0),
+                    128 + 60 * np.sin((x + y) / (W + H) * 7.0)], -1)
+    inside = ((x - W / 2) / (0.15 * W)) ** 2 + ((y - H / 2) / (0.4 * H)) ** 2 < 1.0
+    img[inside] *= 0.3
+    return np.clip(img, 0, 255).astype(np.uint8), inside
+
+
+def test_a_window_from_a_reduced_copy_is_the_same_crop():
+    """warp_window's source_scale: the crop of a window taken from the photo area-averaged to a
+    third is the crop of the full photo (same transform, pixels within a level or two)."""
+    import cv2
+
+    from phorhum_cli.detect.crop import warp_window
+
+    img, _ = _smooth_photo(1800, 1200)
+    window = (-150.0, 100.0, 1500.0)
+    full, tf = warp_window(img, window, 256, (255, 255, 255))
+    small = cv2.resize(img, (400, 600), interpolation=cv2.INTER_AREA)
+    red, tf2 = warp_window(small, window, 256, (255, 255, 255), source_scale=(400 / 1200, 600 / 1800))
+    assert tf == tf2
+    inner = (slice(8, -8), slice(40, -40))  # away from the padding's edge
+    diff = np.abs(full.astype(int) - red.astype(int))[inner]
+    assert diff.mean() < 1.0 and np.percentile(diff, 99) <= 4
+
+
+def test_a_large_photo_is_cut_out_at_the_crops_resolution_with_the_same_result(monkeypatch):
+    """crop_from_person on a 3000 x 2000 photo whose person mask is at a reduced resolution (as
+    detect_people returns it for a large photo): the same crop and mask, within a level, as
+    cutting it out at full resolution from a full-resolution mask."""
+    import cv2
+
+    from phorhum_cli.detect import crop as C
+
+    img, inside = _smooth_photo(3000, 2000)
+    ys, xs = np.nonzero(inside)
+    box = (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1))
+    full_mask = inside.astype(np.float32)
+    small_mask = cv2.resize(full_mask, (1024, 1536), interpolation=cv2.INTER_AREA)
+    fast = C.crop_from_person(img, Person(box=box, score=1.0, mask=small_mask), matte=True)
+    monkeypatch.setattr(C, "WORK_MIN_SIDE", 10 ** 6)  # everything at the photo's own resolution
+    ref = C.crop_from_person(img, Person(box=box, score=1.0, mask=full_mask), matte=True)
+    assert fast.transform == ref.transform
+    d = np.abs(fast.crop.astype(int) - ref.crop.astype(int))
+    assert d.mean() < 1.0
+    assert np.abs(fast.mask - ref.mask).mean() < 0.005
+    m = fast.mask > 0.5
+    assert (m == (ref.mask > 0.5)).mean() > 0.995
+
+
+def test_a_large_photo_is_detected_on_a_reduced_copy_in_its_own_pixels():
+    pytest.importorskip("mediapipe")
+    import cv2
+
+    from phorhum_cli.detect import detect_people
+    from phorhum_cli.detect.people import DETECT_MAX_SIDE
+    from phorhum_cli.io.images import load_image
+
+    img = load_image(_photo("pifu_ryota.png"))
+    big = cv2.resize(img, (2560, 2560), interpolation=cv2.INTER_CUBIC)  # 5x: above DETECT_MAX_SIDE
+    p, q = detect_people(img)[0], detect_people(big)[0]
+    assert q.mask.shape == (DETECT_MAX_SIDE, DETECT_MAX_SIDE)
+    assert np.abs(np.asarray(q.box) / 5.0 - np.asarray(p.box)).max() <= 3.0  # pixels of the 512² photo
+    seen = (p.landmarks[:, 3] > 0.5) & (q.landmarks[:, 3] > 0.5)
+    assert np.abs(q.landmarks[seen, :2] / 5.0 - p.landmarks[seen, :2]).mean() < 2.0
+    a, b = crop_person(img), crop_person(big)
+    np.testing.assert_allclose(np.asarray(b.transform["window"]) / 5.0, a.transform["window"], rtol=0.01, atol=3.0)
+    assert np.abs(a.mask - b.mask).mean() < 0.01
