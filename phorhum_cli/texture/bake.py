@@ -237,19 +237,29 @@ def write_textured(baked: BakedMesh, out_dir: Path, stem: str = "mesh_textured",
     mesh = to_textured_trimesh(baked, texture, transform)
     tmp = Path(mkdtemp(prefix=f".{stem}.", dir=out_dir))
     try:
-        # The two exports each PNG-encode the 2048² atlas (~1.2 s of zlib, which releases the
-        # GIL): run them side by side, the GLB from its own copy (trimesh caches per mesh)
+        # The atlas is PNG-encoded once, for the GLB (~0.7 s of zlib for 2048², which releases
+        # the GIL); the OBJ's stem.png is the same bytes taken out of the GLB, its own export
+        # (text, beside the GLB's on the other core) given a 1x1 stand-in to encode instead
         from concurrent.futures import ThreadPoolExecutor
 
+        from PIL import Image
+
+        obj_mesh = mesh.copy()  # its own object: trimesh caches per mesh
+        obj_mesh.visual.material.baseColorTexture = Image.new("RGB", (1, 1))
         with ThreadPoolExecutor(1) as ex:
-            glb = ex.submit(mesh.copy().export, file_type="glb")
-            text, files = trimesh.exchange.obj.export_obj(mesh, include_texture=True, return_texture=True,
+            glb = ex.submit(mesh.export, file_type="glb")
+            text, files = trimesh.exchange.obj.export_obj(obj_mesh, include_texture=True, return_texture=True,
                                                           mtl_name=f"{stem}.mtl")
-            (tmp / f"{stem}.glb").write_bytes(glb.result())
+            glb_bytes = glb.result()
+        (tmp / f"{stem}.glb").write_bytes(glb_bytes)
         (tmp / f"{stem}.obj").write_text(text)
+        atlas_png = glb_image(glb_bytes)
         png = None
         for name, data in files.items():
             if name.endswith(".png"):
+                if atlas_png is None:
+                    raise MeshError(f"the textured GLB written for {out_dir} holds no image; cannot write {stem}.png")
+                data = atlas_png
                 png = f"{stem}.png"
                 if name != png:  # trimesh names the image after the material; keep ours
                     data_txt = files.get(f"{stem}.mtl")
@@ -273,6 +283,30 @@ def write_textured(baked: BakedMesh, out_dir: Path, stem: str = "mesh_textured",
         return paths
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def glb_image(glb: bytes, index: int = 0) -> bytes | None:
+    """The encoded bytes (PNG or JPEG) of image ``index`` embedded in a binary glTF, or None
+    when it has none. Reads the GLB container (12-byte header, JSON chunk, BIN chunk) and the
+    image's bufferView; written here because trimesh has no reader for one image alone."""
+    import json
+    import struct
+
+    if len(glb) < 20 or glb[:4] != b"glTF":
+        return None
+    n_json = struct.unpack_from("<I", glb, 12)[0]
+    tree = json.loads(glb[20:20 + n_json])
+    images = tree.get("images") or []
+    if index >= len(images) or "bufferView" not in images[index]:
+        return None
+    at = 20 + n_json
+    if at + 8 > len(glb):
+        return None
+    n_bin = struct.unpack_from("<I", glb, at)[0]
+    binary = glb[at + 8:at + 8 + n_bin]
+    view = tree["bufferViews"][images[index]["bufferView"]]
+    start = int(view.get("byteOffset", 0))
+    return bytes(binary[start:start + int(view["byteLength"])])
 
 
 def _white_mtl(mtl: bytes) -> bytes:

@@ -77,6 +77,21 @@ def test_obj_material_does_not_darken_texture(baked_files):
     assert paths["texture"].exists()
 
 
+def test_the_obj_atlas_is_the_glbs_own_png(baked_files):
+    """The atlas is encoded once: stem.png is the PNG embedded in stem.glb, and it holds the
+    baked texture (8-bit)."""
+    from PIL import Image
+
+    from phorhum_cli.texture.bake import glb_image
+
+    b, paths = baked_files
+    png = paths["texture"].read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and png == glb_image(paths["glb"].read_bytes())
+    got = np.asarray(Image.open(paths["texture"]).convert("RGB"), np.float64) / 255.0
+    assert got.shape == b.texture.shape and np.abs(got - b.texture).max() <= 0.5 / 255 + 1e-6
+    assert glb_image(b"not a glb") is None and glb_image(paths["glb"].read_bytes(), index=1) is None
+
+
 def test_no_background_texel_in_or_next_to_charts(baked_files):
     import cv2
 
