@@ -54,11 +54,15 @@ class Landmarks:
     """(S, S) float32 in [0, 1]: MediaPipe's person segmentation of the crop, or None."""
     size: int
     """S, the crop's side in pixels."""
+    brightened: bool = False
+    """Whether some landmarks (or the matte) came from MediaPipe's run on the brightened crop of a
+    dark person (``detect_landmarks(brighten_below=...)``)."""
 
     def swapped(self) -> "Landmarks":
         """The same landmarks with every left/right label exchanged (a back-view hypothesis)."""
         perm = [KEYPOINTS.index(_swap_name(k)) for k in KEYPOINTS]
-        return Landmarks(self.ndc[perm], self.visibility[perm], self.world[perm], self.mask, self.size)
+        return Landmarks(self.ndc[perm], self.visibility[perm], self.world[perm], self.mask, self.size,
+                         self.brightened)
 
     def pixels(self) -> np.ndarray:
         """(K, 2) positions in crop pixels."""
@@ -81,7 +85,8 @@ def calibrate(lm: Landmarks, offsets: dict[str, float] = TORSO_AXIS_OFFSETS, sca
     ndc = lm.ndc.copy()
     for k, o in offsets.items():
         ndc[i(k)] += scale * o * up * (2.0 / lm.size)  # torso lengths -> px -> NDC
-    return Landmarks(ndc=ndc, visibility=lm.visibility, world=lm.world, mask=lm.mask, size=lm.size)
+    return Landmarks(ndc=ndc, visibility=lm.visibility, world=lm.world, mask=lm.mask, size=lm.size,
+                     brightened=lm.brightened)
 
 
 def _swap_name(k: str) -> str:
@@ -194,6 +199,7 @@ def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = Fal
             static_image_mode=True, enable_segmentation=True, model_complexity=1,
             min_detection_confidence=0.5) as pose:
         found, mask = run(pose, crop_rgb)
+        lit = None
         if brighten_below > 0.0:
             lum = person_luminance(crop_rgb, mask)
             if lum < brighten_below:
@@ -216,4 +222,4 @@ def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = Fal
     if int((vis > 0.5).sum()) < MIN_VISIBLE:
         raise NoPersonError(f"{name}: only {int((vis > 0.5).sum())} body landmarks are clearly visible "
                             f"(need {MIN_VISIBLE}); pass a photo that shows more of the person")
-    return Landmarks(ndc=ndc, visibility=vis, world=world, mask=mask, size=S)
+    return Landmarks(ndc=ndc, visibility=vis, world=world, mask=mask, size=S, brightened=lit is not None)

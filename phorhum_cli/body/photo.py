@@ -187,6 +187,7 @@ def body_record(pf: PhotoFit, image: str) -> dict:
         "keypoint_residuals_px": f.residuals_px, "mean_keypoint_residual_px": round(f.mean_residual_px, 3),
         "converged": f.converged, "facing": f.facing, "labels_swapped": f.labels_swapped,
         "hypotheses": f.hypotheses,
+        "landmarks_brightened": bool(getattr(pf.landmarks, "brightened", False)),
         "fit_seconds": {k: round(v, 3) for k, v in pf.seconds.items()},
         "note": "residuals are in pixels of the 512x512 crop; energies as minimised (weighted)",
     })

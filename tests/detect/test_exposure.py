@@ -82,6 +82,7 @@ def test_landmarks_of_an_underexposed_crop_match_the_photos():
     with pytest.raises(NoPersonError):
         detect_landmarks(dark, "dark", flip=True)  # MediaPipe alone finds no one
     lm = detect_landmarks(dark, "dark", flip=True, brighten_below=DARK_PERSON)
+    assert lm.brightened and not ref.brightened and lm.swapped().brightened  # recorded in body.json
     seen = (lm.visibility > 0.5) & (ref.visibility > 0.5)
     assert seen.sum() >= (ref.visibility > 0.5).sum() - 1
     err = np.linalg.norm(lm.pixels() - ref.pixels(), axis=1)[seen]
@@ -89,6 +90,7 @@ def test_landmarks_of_an_underexposed_crop_match_the_photos():
     # a person bright enough is left to the single run: the same landmarks as without the option
     again = detect_landmarks(crop, "pifu_ryota", flip=True, brighten_below=DARK_PERSON)
     np.testing.assert_array_equal(again.ndc, ref.ndc)
+    assert not again.brightened
 
 
 def test_merging_two_runs_keeps_the_first_runs_labelling():
