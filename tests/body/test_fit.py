@@ -236,3 +236,28 @@ def test_outside_photo_map_marks_the_padding():
     assert m[60, 75] == 0.0 and m[10, 75] == 0.0 and m[108, 52] == 0.0
     assert m[5, 75] == 1.0 and m[60, 45] == 1.0 and m[60, 102] == 1.0 and m[115, 75] == 1.0
     assert abs(float(m.mean()) - (1 - 50 * 100 / 256 ** 2)) < 0.01
+
+
+def test_an_underexposed_photo_fits_like_the_photo(body):
+    """pifu_ryota at 5 % of its exposure (MediaPipe alone finds nobody in it): detected on its
+    brightened copy, the fit converges with its keypoints within a few pixels of the photo's fit
+    (measured: 2.4 px on average, 5.3 at most, of the 512² crop)."""
+    from pathlib import Path
+
+    import torch
+
+    from phorhum_cli import camera
+    from phorhum_cli.body.photo import fit_photo
+    from phorhum_cli.io.images import load_image
+
+    img = load_image(Path(__file__).resolve().parents[2] / "examples" / "pifu_ryota.png")
+    dark = (img.astype(np.float32) * 0.05).astype(np.uint8)
+    a, b = fit_photo(img, "pifu_ryota"), fit_photo(dark, "dark")
+    assert b.fit.converged and b.fit.facing == a.fit.facing == "camera"
+
+    def px(pf):
+        k = torch.from_numpy(body.keypoints(pf.fit.params)).float()[None]
+        return (camera.project(k)[0].numpy() + 1.0) * 256.0
+
+    d = np.linalg.norm(px(a) - px(b), axis=1)
+    assert d.mean() < 4.0 and d.max() < 9.0, (d.mean(), d.max())
