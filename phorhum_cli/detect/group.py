@@ -451,10 +451,21 @@ def detect_group(image_rgb: np.ndarray, config: GroupConfig = GroupConfig()) -> 
     segmentation) before the next is looked at, so the landmark model cannot lock on them again.
     Once everyone is found and the masks are split, each person is looked at once more with
     everybody else greyed out, and the masks are split again.
+
+    A dark photo (median luminance below ``exposure.DARK_PERSON``) is looked at brightened
+    (``exposure.brightened``): at 10 % of its exposure a group of four lost one person, at 5 %
+    all of them. Only the models see the brightened pixels; boxes, landmarks and masks are the
+    photo's.
     """
     import cv2
 
+    from .exposure import DARK_PERSON, brightened, person_luminance
+
     H, W = image_rgb.shape[:2]
+    step = max(1, max(H, W) // 512)  # the median of ~512² samples
+    lum = person_luminance(image_rgb[::step, ::step], None)
+    if lum < DARK_PERSON:
+        image_rgb = brightened(image_rgb, lum)
     warp = lambda seg, M: cv2.warpAffine(seg, M, (W, H), flags=cv2.INTER_LINEAR,  # noqa: E731
                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
     kernel = np.ones((5, 5), np.uint8)

@@ -258,3 +258,16 @@ def test_reconstruct_all_one_result_per_person(tmp_path, tiny_checkpoint):
     # A second run keeps every result unless --overwrite.
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     assert r.returncode == 2 and "--overwrite" in r.stderr
+
+
+def test_a_dark_group_photo_is_looked_at_brightened():
+    """The first group at 5 % of its exposure: before, nobody was found (one of four lost at
+    10 %); brightened for the detector, everyone is, with their masks as in the photo."""
+    W, H, heights, overlaps, seed, front = GROUPS[0]
+    img, visible, _ = compose_group(W, H, heights, overlaps, seed, front)
+    dark = (img.astype(np.float32) * 0.05).astype(np.uint8)
+    res = G.detect_group(dark)
+    assert len(res.people) == len(heights)
+    matched = _match(res.people, visible)
+    assert sorted(k for k, _ in matched) == list(range(len(heights)))  # one detection each
+    assert min(iou for _, iou in matched) > 0.8
