@@ -161,7 +161,8 @@ class FitConfig:
     (``examples/pifu_ryota.png`` at 5 % exposure). On the 60 fit-set people (34 of whom are
     darker than 0.25): PA-MPJPE 39.6 -> 38.6 mm (side views 48.1 -> 46.2), Procrustes IoU
     0.631 -> 0.634, 2D keypoint error 8.0 -> 7.1 px; person 9 87 -> 46 mm, the worst change
-    +6.6 mm (person 28)."""
+    +6.6 mm (person 28). On a second, held-out set of 60 (seed 4) no gain: 44.8 -> 45.2 mm,
+    Procrustes IoU 0.608 -> 0.605. Kept for the crop in which MediaPipe alone finds nobody."""
     prior_pose: tuple[tuple[str, tuple[float, float, float]], ...] = (
         ("upperarm01.L", (0.0, 0.3, 0.0)), ("upperarm01.R", (0.0, -0.3, 0.0)),
         ("lowerarm01.L", (-0.25, 0.0, 0.0)), ("lowerarm01.R", (-0.25, 0.0, 0.0)))
