@@ -23,9 +23,9 @@ def row(photo: Path, height: int = 360) -> np.ndarray:
 
     img = load_image(photo)
     person = detect_people(img)[0]
-    from phorhum_cli.detect.crop import _resized_mask
+    from phorhum_cli.detect.crop import resize_mask
 
-    raw = _resized_mask(person.mask, img.shape[:2])  # a large photo's is at detection's reduced side
+    raw = resize_mask(person.mask, img.shape[:2])  # a large photo's is at detection's reduced side
     ref = refine_matte(img, raw)
     x0, y0, x1, y1 = (int(round(v)) for v in person.box)
     pad = int(0.06 * max(x1 - x0, y1 - y0))

@@ -187,7 +187,7 @@ def _working_copy(image_rgb: np.ndarray, scale: float) -> tuple[np.ndarray, tupl
     return cv2.resize(image_rgb, (w, h), interpolation=cv2.INTER_AREA), (w / W, h / H)
 
 
-def _resized_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+def resize_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """A person's matte (any resolution of the photo) at ``shape`` (h, w)."""
     import cv2
 
@@ -224,7 +224,7 @@ def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
     # crop's resolution (the window and the transform stay in the photo's pixels)
     work, k = _working_copy(image_rgb, WORK_SCALE * size / window[2])
     person_mask = (None if person.mask is None else
-                   refine_matte(work, _resized_mask(person.mask, work.shape[:2]), matte_cfg))
+                   refine_matte(work, resize_mask(person.mask, work.shape[:2]), matte_cfg))
     src = work
     if matte and person_mask is not None:
         a = person_mask[..., None]

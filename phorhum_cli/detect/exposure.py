@@ -18,10 +18,16 @@ DARK_TARGET = 0.45
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)
 
 
-def person_luminance(image_rgb: np.ndarray, mask: np.ndarray | None) -> float:
+def person_luminance(image_rgb: np.ndarray, mask: np.ndarray | None, samples: int = 512) -> float:
     """Median luminance in [0, 1] of the person in ``image_rgb`` (H, W, 3) uint8: where ``mask``
     (any size, resized to the image) is above 0.5; the whole picture where the mask is missing or
-    covers fewer than 100 pixels."""
+    covers fewer than 100 pixels. A picture larger than ``samples`` on its longest side is read
+    at every k-th pixel (its mask too, where it has the picture's size), ~``samples``² of them."""
+    step = max(1, max(image_rgb.shape[:2]) // samples)
+    if step > 1:
+        if mask is not None and np.shape(mask) == image_rgb.shape[:2]:
+            mask = np.asarray(mask)[::step, ::step]
+        image_rgb = image_rgb[::step, ::step]
     lum = (image_rgb.reshape(-1, 3).astype(np.float32) @ _LUMA).reshape(image_rgb.shape[:2]) / 255.0
     if mask is not None:
         import cv2

@@ -462,8 +462,7 @@ def detect_group(image_rgb: np.ndarray, config: GroupConfig = GroupConfig()) -> 
     from .exposure import DARK_PERSON, brightened, person_luminance
 
     H, W = image_rgb.shape[:2]
-    step = max(1, max(H, W) // 512)  # the median of ~512² samples
-    lum = person_luminance(image_rgb[::step, ::step], None)
+    lum = person_luminance(image_rgb, None)
     if lum < DARK_PERSON:
         image_rgb = brightened(image_rgb, lum)
     warp = lambda seg, M: cv2.warpAffine(seg, M, (W, H), flags=cv2.INTER_LINEAR,  # noqa: E731

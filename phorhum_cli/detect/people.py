@@ -148,9 +148,7 @@ def _pose_brightened(image_rgb: np.ndarray, pose, lm: np.ndarray | None,
     with the first one's."""
     from .exposure import DARK_PERSON, brightened, person_luminance
 
-    step = max(1, max(image_rgb.shape[:2]) // 512)  # the luminance of a large photo from ~512² samples
-    small = image_rgb[::step, ::step]
-    lum = person_luminance(small, None if mask is None else mask[::step, ::step])
+    lum = person_luminance(image_rgb, mask)
     if lum >= DARK_PERSON:
         return lm, mask
     lm_b, mask_b = _pose(brightened(image_rgb, lum), pose)

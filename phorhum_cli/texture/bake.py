@@ -289,7 +289,6 @@ def glb_image(glb: bytes, index: int = 0) -> bytes | None:
     """The encoded bytes (PNG or JPEG) of image ``index`` embedded in a binary glTF, or None
     when it has none. Reads the GLB container (12-byte header, JSON chunk, BIN chunk) and the
     image's bufferView; written here because trimesh has no reader for one image alone."""
-    import json
     import struct
 
     if len(glb) < 20 or glb[:4] != b"glTF":
