@@ -34,6 +34,9 @@ def main() -> None:
     ap.add_argument("--stride", type=int, default=1)
     ap.add_argument("--json", type=Path, default=None, help="also write per-example rows and the summary")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--matte", choices=("none", "detector"), default="none",
+                    help="fit the generated pictures as rendered, or matted on white by the detector "
+                         "as phorhum fit / reconstruct matte a photo's crop")
     ap.add_argument("--no-timing", action="store_true", help="accuracy table only")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a FitConfig field for both tables (e.g. landmark_flip=true)")
@@ -73,7 +76,7 @@ def main() -> None:
     if not args.data.is_dir():
         print(f"\n(no accuracy table: {args.data} missing; see the docstring for the synth command)")
         return
-    rows = evaluate_dataset(body, args.data, stride=args.stride, cfg=cfg)
+    rows = evaluate_dataset(body, args.data, stride=args.stride, cfg=cfg, matte=args.matte)
     summ = summarise(rows)
     print("\n| view | n | MPJPE mm | PA-MPJPE mm | IoU | IoU depth-aligned | IoU Procrustes | 2D px | depth err m | facing right |")
     print("|---|---|---|---|---|---|---|---|---|---|")

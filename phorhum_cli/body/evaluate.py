@@ -29,18 +29,37 @@ log = logging.getLogger(__name__)
 CROP = 512
 
 
-def evaluate_example(body: AnnyBody, ex: dict, cfg: FitConfig = FitConfig(), iou_points: int = 100_000) -> dict:
-    """Fit one generated example and score it; a dict of numbers (``failed`` if no landmarks)."""
+MATTES = ("none", "detector")
+"""How ``evaluate_example`` shows a generated picture to the fitter: as rendered (``none``), or on
+white through the detector's refined segmentation, which is then the fit's silhouette too
+(``detector``: what ``phorhum fit`` and ``reconstruct`` do with a photo's crop)."""
+
+
+def evaluate_example(body: AnnyBody, ex: dict, cfg: FitConfig = FitConfig(), iou_points: int = 100_000,
+                     matte: str = "none") -> dict:
+    """Fit one generated example and score it; a dict of numbers (``failed`` if no landmarks).
+    ``matte``: one of :data:`MATTES`."""
     import cv2
 
+    if matte not in MATTES:
+        raise ValueError(f"matte {matte!r} must be one of {', '.join(MATTES)}")
     meta = ex["meta"]
     true = body_of_example(meta)
     img = cv2.resize(ex["image"], (CROP, CROP), interpolation=cv2.INTER_LINEAR)
     view = M.view_class(true.rotation, true.translation)
     row = {"index": int(meta["index"]), "view": view}
     t0 = time.perf_counter()
+    mask = None
+    if matte == "detector":
+        from ..detect.people import detector_matte
+
+        mask = detector_matte(img, CROP)
+        if mask is None:
+            row.update(failed=True, reason="the detector finds nobody")
+            return row
+        img = (img * mask[..., None] + 255.0 * (1.0 - mask[..., None])).astype(np.uint8)
     try:
-        fit, lm, t_lm = fit_crop(body, img, None, f"example {meta['index']}", cfg)
+        fit, lm, t_lm = fit_crop(body, img, mask, f"example {meta['index']}", cfg)
     except NoPersonError as exc:
         row.update(failed=True, reason=str(exc))
         return row
@@ -86,8 +105,9 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
 
 
 def evaluate_dataset(body: AnnyBody, data_dir: str | Path, stride: int = 1, limit: int | None = None,
-                     cfg: FitConfig = FitConfig(), progress=None) -> list[dict]:
-    """Fit every ``stride``-th example of a generated dataset; per-example rows."""
+                     cfg: FitConfig = FitConfig(), progress=None, matte: str = "none") -> list[dict]:
+    """Fit every ``stride``-th example of a generated dataset; per-example rows (``matte``: as
+    :func:`evaluate_example`)."""
     from ..synth.dataset import load_example
 
     files = sorted(Path(data_dir).glob("shard-*/ex-*.npz"))[::stride]
@@ -95,7 +115,7 @@ def evaluate_dataset(body: AnnyBody, data_dir: str | Path, stride: int = 1, limi
         files = files[:limit]
     rows = []
     for i, f in enumerate(files):
-        rows.append(evaluate_example(body, load_example(f), cfg))
+        rows.append(evaluate_example(body, load_example(f), cfg, matte=matte))
         if progress is not None:
             progress("fit-eval", i + 1, len(files))
     return rows

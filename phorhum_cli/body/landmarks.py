@@ -166,17 +166,61 @@ def _merge_runs(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarra
     return lm, wl
 
 
+WHOLE_RUN_LEG_GAIN = 0.05
+"""In a dark scene (the whole crop's median luminance below ``brighten_below``) the brightened run
+replaces the first one whole, matte aside, when its eight leg landmarks (knees, ankles, heels,
+toes) are seen on average at least this much better. Filling in only the unseen landmarks kept
+the first run's legs where MediaPipe had guessed them in the dark (held-out fit sets: the four
+people this changes fitted 10-60 mm better in PA-MPJPE, none worse)."""
+
+_LEG_KEYPOINTS = np.where(np.isin(BLAZE_OF_KEYPOINT, np.arange(25, 33)))[0]
+"""Keypoint indices of BlazePose's leg landmarks 25-32."""
+
+
+def _keypoint_arrays(lm: np.ndarray, wl: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """BlazePose's (33, 3) crop landmarks [x, y, visibility] and (33, 3) world landmarks as Anny's
+    keypoints: (K, 2) NDC, (K,) visibility (0 where BlazePose has none, x0.3 outside the crop,
+    where MediaPipe extrapolated a guess) and (K, 3) world positions."""
+    have = BLAZE_OF_KEYPOINT >= 0
+    idx = np.where(have, BLAZE_OF_KEYPOINT, 0)
+    ndc = np.where(have[:, None], lm[idx, :2] * 2.0 - 1.0, 0.0)
+    vis = np.where(have, lm[idx, 2], 0.0)
+    outside = np.any(np.abs(ndc) > 1.0, axis=1)
+    vis = np.where(outside, vis * 0.3, vis)
+    world = np.where(have[:, None], wl[idx], 0.0)
+    return ndc, vis, world
+
+
+def _leg_visibility(found: tuple[np.ndarray, np.ndarray]) -> float:
+    """Mean visibility of the leg keypoints of one run; -1 when it has too few keypoints to fit."""
+    vis = _keypoint_arrays(*found)[1]
+    return float(vis[_LEG_KEYPOINTS].mean()) if int((vis > 0.5).sum()) >= MIN_VISIBLE else -1.0
+
+
+def _whole_run_wins(first: tuple[np.ndarray, np.ndarray], lit: tuple[np.ndarray, np.ndarray],
+                    lum_scene: float, below: float) -> bool:
+    """Whether the brightened run (``lit``) replaces the crop's own (``first``) whole: in a dark
+    scene (``lum_scene`` < ``below``), when it sees the legs better by WHOLE_RUN_LEG_GAIN.
+    ``first`` / ``lit``: (33, 3) crop landmarks [x, y, visibility] and (33, 3) world landmarks."""
+    return lum_scene < below and _leg_visibility(lit) >= _leg_visibility(first) + WHOLE_RUN_LEG_GAIN
+
+
 def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = False,
                      brighten_below: float = 0.0) -> Landmarks:
     """Run MediaPipe Pose (full model, static image) on a square crop (S, S, 3) uint8.
 
     ``flip``: also run it on the mirrored crop and combine the two (test-time augmentation,
-    :func:`_merge_mirrored`; twice the landmark time). ``brighten_below``: where the person's
-    median luminance (``detect.exposure.person_luminance``, in MediaPipe's own matte) is below it,
-    also run it (mirrored too with ``flip``) on the crop brightened to ``exposure.DARK_TARGET``
-    (``exposure.brightened``): that run only fills in the landmarks the first one does not see
-    (:data:`BRIGHT_FILL_BELOW`, :func:`_merge_runs`), and the matte is the larger of the two. Raises NoPersonError when Pose finds nobody or too few keypoints to
-    fit a body.
+    :func:`_merge_mirrored`; twice the landmark time).
+
+    ``brighten_below``: where the person (median luminance in MediaPipe's own matte,
+    ``detect.exposure.person_luminance``) or the whole crop is darker than it, also run it
+    (mirrored too with ``flip``) on the crop brightened from the darker of the two to
+    ``exposure.DARK_TARGET`` (``exposure.brightened``). In a dark scene (the whole crop below it)
+    that run replaces the first whole when it sees the legs better (:data:`WHOLE_RUN_LEG_GAIN`);
+    otherwise, for a dark person, a run brightened from the person's luminance only fills in the
+    landmarks the first one does not see (:data:`BRIGHT_FILL_BELOW`, :func:`_merge_runs`). The
+    matte is the larger of the runs'. Raises NoPersonError when Pose finds nobody or too few
+    keypoints to fit a body.
     """
     from ..detect.exposure import brightened, person_luminance
     from ..detect.people import _mp
@@ -195,30 +239,37 @@ def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = Fal
         seg = None if res.segmentation_mask is None else np.asarray(res.segmentation_mask, np.float32)
         return found, seg
 
+    def union(a, b):
+        return b if a is None else a if b is None else np.maximum(a, b)
+
     with quiet_native_stderr(), mp.solutions.pose.Pose(
             static_image_mode=True, enable_segmentation=True, model_complexity=1,
             min_detection_confidence=0.5) as pose:
         found, mask = run(pose, crop_rgb)
         lit = None
         if brighten_below > 0.0:
-            lum = person_luminance(crop_rgb, mask)
+            lum_person = person_luminance(crop_rgb, mask)
+            lum_scene = person_luminance(crop_rgb, None)
+            lum = min(lum_person, lum_scene)
             if lum < brighten_below:
                 lit, lit_mask = run(pose, brightened(crop_rgb, lum))
+                if lit is not None and found is not None and not _whole_run_wins(
+                        found, lit, lum_scene, brighten_below):
+                    if lum_person < brighten_below:  # a dark person: fill in what the first run missed
+                        if lum_person != lum:
+                            lit, lit_mask = run(pose, brightened(crop_rgb, lum_person))
+                        if lit is not None:
+                            found = _merge_runs(found, lit, fill_below=BRIGHT_FILL_BELOW)
+                    else:
+                        lit = None
+                elif lit is not None:
+                    found = lit
                 if lit is not None:
-                    found = lit if found is None else _merge_runs(found, lit, fill_below=BRIGHT_FILL_BELOW)
-                    mask = lit_mask if mask is None or lit_mask is None else np.maximum(mask, lit_mask)
+                    mask = union(mask, lit_mask)
     if found is None:
         raise NoPersonError(f"{name}: MediaPipe Pose found no body landmarks; pass a photo with one clearly "
                             "visible, mostly upright person")
-    lm, wl = found  # (33, 3) each
-    have = BLAZE_OF_KEYPOINT >= 0
-    idx = np.where(have, BLAZE_OF_KEYPOINT, 0)
-    ndc = np.where(have[:, None], lm[idx, :2] * 2.0 - 1.0, 0.0)
-    vis = np.where(have, lm[idx, 2], 0.0)
-    # landmarks MediaPipe extrapolates outside the crop are guesses: trust them less
-    outside = np.any(np.abs(ndc) > 1.0, axis=1)
-    vis = np.where(outside, vis * 0.3, vis)
-    world = np.where(have[:, None], wl[idx], 0.0)
+    ndc, vis, world = _keypoint_arrays(*found)
     if int((vis > 0.5).sum()) < MIN_VISIBLE:
         raise NoPersonError(f"{name}: only {int((vis > 0.5).sum())} body landmarks are clearly visible "
                             f"(need {MIN_VISIBLE}); pass a photo that shows more of the person")

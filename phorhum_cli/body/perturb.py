@@ -18,29 +18,30 @@ from .fit import FIT_BONES
 from .params import BodyParams
 
 BONE_BIAS: dict[str, tuple[float, float, float]] = {
-    "spine03": (-0.018, -0.004, -0.007), "spine01": (-0.017, -0.003, 0.003),
-    "neck01": (0.000, -0.003, 0.005), "head": (-0.021, -0.008, -0.004),
-    "upperarm01.L": (0.035, 0.017, 0.004), "upperarm01.R": (0.033, 0.004, 0.010),
-    "lowerarm01.L": (0.078, -0.013, -0.029), "lowerarm01.R": (0.102, 0.003, 0.023),
-    "upperleg01.L": (-0.007, 0.047, 0.041), "upperleg01.R": (-0.016, -0.045, -0.050),
-    "lowerleg01.L": (0.011, -0.042, 0.050), "lowerleg01.R": (0.004, 0.043, -0.055),
-    "foot.L": (0.000, 0.000, 0.028), "foot.R": (0.004, 0.006, -0.032)}
+    "spine03": (-0.018, -0.004, -0.007), "spine01": (-0.017, -0.004, 0.002),
+    "neck01": (0.000, -0.002, 0.005), "head": (-0.019, -0.007, -0.002),
+    "upperarm01.L": (0.036, 0.018, 0.004), "upperarm01.R": (0.034, 0.001, 0.003),
+    "lowerarm01.L": (0.076, -0.013, -0.030), "lowerarm01.R": (0.095, 0.004, 0.022),
+    "upperleg01.L": (-0.007, 0.046, 0.044), "upperleg01.R": (-0.015, -0.043, -0.047),
+    "lowerleg01.L": (0.011, -0.044, 0.051), "lowerleg01.R": (0.004, 0.043, -0.051),
+    "foot.L": (-0.001, 0.001, 0.029), "foot.R": (0.006, 0.005, -0.031)}
 """Radians, per axis, of the fitter's mean rotation-vector error (fit minus truth) per fitted
 bone on the 60 generated fit-set people (``eval/fit/results.json``, fitter of 2026-12-21,
-nineteenth session: a dark person's landmarks completed from the brightened crop; seventeenth:
+twentieth session: in a dark scene the brightened crop's landmarks taken whole where they see the
+legs better; nineteenth: a dark person's landmarks completed from the brightened crop; seventeenth:
 the landmark model's matte refined; sixteenth: world-landmark
 weights, the prior on depth-hidden swings and the face term; the shipped network trained with
 the 2026-12-20 tables, whose upper arms erred 0.17-0.18 rad per axis against 0.11-0.16 now):
 the elbows come out ~0.1 rad less bent than the truth about their hinge (x) axis."""
 
 BONE_SIGMA: dict[str, tuple[float, float, float]] = {
-    "spine03": (0.041, 0.032, 0.138), "spine01": (0.027, 0.034, 0.028),
-    "neck01": (0.054, 0.044, 0.113), "head": (0.126, 0.085, 0.103),
-    "upperarm01.L": (0.153, 0.122, 0.105), "upperarm01.R": (0.137, 0.115, 0.115),
-    "lowerarm01.L": (0.248, 0.037, 0.056), "lowerarm01.R": (0.314, 0.044, 0.054),
-    "upperleg01.L": (0.079, 0.055, 0.085), "upperleg01.R": (0.063, 0.050, 0.079),
-    "lowerleg01.L": (0.073, 0.063, 0.099), "lowerleg01.R": (0.056, 0.055, 0.079),
-    "foot.L": (0.087, 0.021, 0.050), "foot.R": (0.090, 0.026, 0.042)}
+    "spine03": (0.040, 0.031, 0.138), "spine01": (0.027, 0.033, 0.027),
+    "neck01": (0.052, 0.044, 0.113), "head": (0.123, 0.087, 0.102),
+    "upperarm01.L": (0.153, 0.119, 0.101), "upperarm01.R": (0.136, 0.112, 0.106),
+    "lowerarm01.L": (0.249, 0.036, 0.057), "lowerarm01.R": (0.308, 0.043, 0.050),
+    "upperleg01.L": (0.080, 0.055, 0.077), "upperleg01.R": (0.063, 0.050, 0.069),
+    "lowerleg01.L": (0.074, 0.058, 0.091), "lowerleg01.R": (0.055, 0.053, 0.068),
+    "foot.L": (0.087, 0.022, 0.047), "foot.R": (0.089, 0.025, 0.038)}
 """Radians, per axis, of the Gaussian added to each bone's rotation vector: the per-axis
 standard deviation of the fitter's error on the same people. Per axis, because the fitter's
 errors are: a lower arm errs about its hinge (0.24-0.33 rad) and barely off it (0.04-0.06, its
@@ -49,7 +50,7 @@ spread per bone (the mean over the axes, measured with an older fitter: arms 0.1
 used; ``tests/body/test_perturb.py`` checks these tables against ``eval/fit/results.json``."""
 
 PHENOTYPE_ERR: dict[str, tuple[float, float]] = {
-    "gender": (0.047, 0.373), "muscle": (0.023, 0.174), "weight": (0.093, 0.174), "proportions": (-0.042, 0.159)}
+    "gender": (0.049, 0.371), "muscle": (0.023, 0.174), "weight": (0.093, 0.174), "proportions": (-0.042, 0.164)}
 """(mean, standard deviation) of the fitter's phenotype error on the same people, added to the
 true values (then clipped to [0, 1]); gender is barely determined by landmarks and a mask."""
 

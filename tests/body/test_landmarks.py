@@ -151,3 +151,26 @@ def test_a_mirrored_run_labelled_the_other_way_keeps_one_labelling():
     m[:, 2] = 1.0  # and more visible everywhere, so a label-wise merge would take its points
     out, _ = _merge_mirrored((lm, wl), (m, w))
     np.testing.assert_allclose(out[:, :2], lm[:, :2], atol=1e-12)
+
+
+def test_a_dark_scene_takes_the_brightened_run_whole_only_when_it_sees_the_legs_better():
+    """Leg landmarks (BlazePose 25-32) seen at 0.3 in the crop's own run and at 0.9 in the
+    brightened one: taken whole in a dark scene, never in a bright one (there the brightened run
+    only fills in), and not for a gain below WHOLE_RUN_LEG_GAIN."""
+    from phorhum_cli.body.landmarks import WHOLE_RUN_LEG_GAIN, _leg_visibility, _whole_run_wins
+
+    rng = np.random.default_rng(2)
+    lm = np.concatenate([rng.uniform(0.2, 0.8, (33, 2)), np.full((33, 1), 0.9)], 1)
+    wl = rng.normal(0, 0.3, (33, 3))
+    first = lm.copy()
+    first[25:33, 2] = 0.3
+    assert abs(_leg_visibility((first, wl)) - 0.3) < 1e-9 and abs(_leg_visibility((lm, wl)) - 0.9) < 1e-9
+    assert _whole_run_wins((first, wl), (lm, wl), lum_scene=0.1, below=0.25)
+    assert not _whole_run_wins((first, wl), (lm, wl), lum_scene=0.3, below=0.25)
+    close = first.copy()
+    close[25:33, 2] = 0.3 + 0.8 * WHOLE_RUN_LEG_GAIN
+    assert not _whole_run_wins((first, wl), (close, wl), lum_scene=0.1, below=0.25)
+    # a brightened run with too few landmarks to fit never wins
+    few = lm.copy()
+    few[:29, 2] = 0.0  # only the heels and toes left: 4 landmarks
+    assert _leg_visibility((few, wl)) == -1.0 and not _whole_run_wins((first, wl), (few, wl), 0.1, 0.25)
