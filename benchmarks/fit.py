@@ -9,7 +9,9 @@ The accuracy set is a test split with one view per subject (held-out HDRIs, unse
 Prints two Markdown tables (README "Body fit"): time per photo split into detection, landmarks
 and fit (median of 3 runs per photo; torch on 1 thread), and MPJPE / PA-MPJPE (mm), body IoU
 (as placed, depth-aligned, Procrustes-aligned), 2D keypoint error (px of the 512 crop), depth
-error and facing accuracy per view class.
+error and facing accuracy per view class. Each picture is fitted as ``phorhum fit`` fits a photo
+of a full-height person (``--matte detector``: landmarks on the crop as photographed, the
+detector's segmentation as the silhouette); ``--matte none`` takes the landmark model's own.
 """
 from __future__ import annotations
 
@@ -34,9 +36,9 @@ def main() -> None:
     ap.add_argument("--stride", type=int, default=1)
     ap.add_argument("--json", type=Path, default=None, help="also write per-example rows and the summary")
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--matte", choices=("none", "detector"), default="none",
-                    help="fit the generated pictures as rendered, or matted on white by the detector "
-                         "as phorhum fit / reconstruct matte a photo's crop")
+    ap.add_argument("--matte", choices=("none", "detector"), default="detector",
+                    help="the fit's silhouette: the landmark model's own segmentation, or the detector's "
+                         "as phorhum fit / reconstruct use it for a full-height person")
     ap.add_argument("--no-timing", action="store_true", help="accuracy table only")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a FitConfig field for both tables (e.g. landmark_flip=true)")

@@ -267,13 +267,15 @@ def find_person_crop(image: np.ndarray, name: str, matte: bool = False):
     background whitened by the detector's segmentation when ``matte`` (the model's
     ``input_matte`` convention).
 
-    Returns (crop (S, S, 3) uint8, crop info dict).
+    Returns (crop (S, S, 3) uint8, crop info dict). The info's ``mask`` (the crop's matte) and
+    ``landmark_crop`` (the picture the body fit finds its landmarks on,
+    ``CropResult.landmark_crop``) are arrays, popped before it is written.
     """
     from .detect import crop_person  # raises NoPersonError naming the file
 
     res = crop_person(image, name=name, matte=matte)
     return res.crop, {"box": [float(v) for v in res.box], "transform": res.transform, "matte": matte,
-                      "mask": res.mask}
+                      "mask": res.mask, "landmark_crop": res.landmark_crop()}
 
 
 LIGHT_FROM = ("auto", "person", "scene")
@@ -397,7 +399,8 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         from .errors import NoPersonError
 
         try:
-            fit, lm, t_lm = fit_crop(body_model, crop, None if crop_info is None else crop_info["mask"],
+            fit, lm, t_lm = fit_crop(body_model, (crop_info or {}).get("landmark_crop", crop),
+                                     None if crop_info is None else crop_info["mask"],
                                      str(image_path), progress=progress,
                                      transform=None if crop_info is None else crop_info["transform"],
                                      image_shape=image.shape)
@@ -414,7 +417,8 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                                 "phorhum is made for full-body photos")
                 log.warning("%s: %s", image_path, warnings[-1])
             body_fit = PhotoFit(fit=fit, landmarks=lm, crop=crop,
-                                crop_info={k: v for k, v in (crop_info or {}).items() if k != "mask"},
+                                crop_info={k: v for k, v in (crop_info or {}).items()
+                                           if k not in ("mask", "landmark_crop")},
                                 seconds={"landmarks": t_lm, "fit": fit.seconds})
             body_field = body_sdf(body_model, fit.params)
             fit_error = (None if fit.converged else
@@ -439,6 +443,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                 crop, crop_info = find_person_crop(image, name=str(image_path), matte=model.cfg.input_matte)
     if crop_info is not None:
         crop_mask = crop_info.pop("mask", None)
+        crop_info.pop("landmark_crop", None)
     silhouette = None
     if crop_info is not None and crop_mask is not None and model.cfg.input_matte:
         from .geometry.silhouette import photo_matte

@@ -30,9 +30,10 @@ CROP = 512
 
 
 MATTES = ("none", "detector")
-"""How ``evaluate_example`` shows a generated picture to the fitter: as rendered (``none``), or on
-white through the detector's refined segmentation, which is then the fit's silhouette too
-(``detector``: what ``phorhum fit`` and ``reconstruct`` do with a photo's crop)."""
+"""How ``evaluate_example`` fits a generated picture: with the landmark model's own segmentation as
+the silhouette (``none``), or with the detector's refined segmentation as the fit's silhouette instead of the landmark model's own
+(``detector``: what ``phorhum fit`` and ``reconstruct`` do with the crop of a photo whose person
+is seen full height, ``detect.crop.CropResult.landmark_crop``)."""
 
 
 def evaluate_example(body: AnnyBody, ex: dict, cfg: FitConfig = FitConfig(), iou_points: int = 100_000,
@@ -57,7 +58,9 @@ def evaluate_example(body: AnnyBody, ex: dict, cfg: FitConfig = FitConfig(), iou
         if mask is None:
             row.update(failed=True, reason="the detector finds nobody")
             return row
-        img = (img * mask[..., None] + 255.0 * (1.0 - mask[..., None])).astype(np.uint8)
+        # a full-height person's landmarks are found on the crop as photographed, the matte being
+        # the fit's silhouette (detect.crop.CropResult.landmark_crop); every generated person is
+        # full-height
     try:
         fit, lm, t_lm = fit_crop(body, img, mask, f"example {meta['index']}", cfg)
     except NoPersonError as exc:

@@ -19,15 +19,16 @@ from .params import BodyParams
 
 BONE_BIAS: dict[str, tuple[float, float, float]] = {
     "spine03": (-0.018, -0.004, -0.007), "spine01": (-0.017, -0.004, 0.002),
-    "neck01": (0.000, -0.002, 0.005), "head": (-0.019, -0.007, -0.002),
-    "upperarm01.L": (0.036, 0.018, 0.004), "upperarm01.R": (0.034, 0.001, 0.003),
-    "lowerarm01.L": (0.076, -0.013, -0.030), "lowerarm01.R": (0.095, 0.004, 0.022),
-    "upperleg01.L": (-0.007, 0.046, 0.044), "upperleg01.R": (-0.015, -0.043, -0.047),
-    "lowerleg01.L": (0.011, -0.044, 0.051), "lowerleg01.R": (0.004, 0.043, -0.051),
-    "foot.L": (-0.001, 0.001, 0.029), "foot.R": (0.006, 0.005, -0.031)}
+    "neck01": (0.000, -0.002, 0.006), "head": (-0.019, -0.007, -0.002),
+    "upperarm01.L": (0.036, 0.018, 0.004), "upperarm01.R": (0.032, 0.002, 0.005),
+    "lowerarm01.L": (0.075, -0.014, -0.030), "lowerarm01.R": (0.094, 0.004, 0.022),
+    "upperleg01.L": (-0.008, 0.046, 0.044), "upperleg01.R": (-0.016, -0.043, -0.046),
+    "lowerleg01.L": (0.011, -0.044, 0.052), "lowerleg01.R": (0.005, 0.043, -0.051),
+    "foot.L": (-0.006, 0.000, 0.030), "foot.R": (0.005, 0.005, -0.030)}
 """Radians, per axis, of the fitter's mean rotation-vector error (fit minus truth) per fitted
 bone on the 60 generated fit-set people (``eval/fit/results.json``, fitter of 2026-12-21,
-twentieth session: in a dark scene the brightened crop's landmarks taken whole where they see the
+twentieth session: fitted as a photo's full-height person is, with the detector's segmentation as
+the silhouette, and in a dark scene the brightened crop's landmarks taken whole where they see the
 legs better; nineteenth: a dark person's landmarks completed from the brightened crop; seventeenth:
 the landmark model's matte refined; sixteenth: world-landmark
 weights, the prior on depth-hidden swings and the face term; the shipped network trained with
@@ -36,12 +37,12 @@ the elbows come out ~0.1 rad less bent than the truth about their hinge (x) axis
 
 BONE_SIGMA: dict[str, tuple[float, float, float]] = {
     "spine03": (0.040, 0.031, 0.138), "spine01": (0.027, 0.033, 0.027),
-    "neck01": (0.052, 0.044, 0.113), "head": (0.123, 0.087, 0.102),
-    "upperarm01.L": (0.153, 0.119, 0.101), "upperarm01.R": (0.136, 0.112, 0.106),
-    "lowerarm01.L": (0.249, 0.036, 0.057), "lowerarm01.R": (0.308, 0.043, 0.050),
-    "upperleg01.L": (0.080, 0.055, 0.077), "upperleg01.R": (0.063, 0.050, 0.069),
-    "lowerleg01.L": (0.074, 0.058, 0.091), "lowerleg01.R": (0.055, 0.053, 0.068),
-    "foot.L": (0.087, 0.022, 0.047), "foot.R": (0.089, 0.025, 0.038)}
+    "neck01": (0.052, 0.044, 0.112), "head": (0.123, 0.087, 0.102),
+    "upperarm01.L": (0.153, 0.119, 0.103), "upperarm01.R": (0.137, 0.112, 0.105),
+    "lowerarm01.L": (0.250, 0.036, 0.057), "lowerarm01.R": (0.309, 0.042, 0.051),
+    "upperleg01.L": (0.079, 0.055, 0.077), "upperleg01.R": (0.063, 0.050, 0.069),
+    "lowerleg01.L": (0.073, 0.059, 0.091), "lowerleg01.R": (0.055, 0.053, 0.068),
+    "foot.L": (0.091, 0.022, 0.047), "foot.R": (0.090, 0.025, 0.039)}
 """Radians, per axis, of the Gaussian added to each bone's rotation vector: the per-axis
 standard deviation of the fitter's error on the same people. Per axis, because the fitter's
 errors are: a lower arm errs about its hinge (0.24-0.33 rad) and barely off it (0.04-0.06, its
@@ -50,7 +51,7 @@ spread per bone (the mean over the axes, measured with an older fitter: arms 0.1
 used; ``tests/body/test_perturb.py`` checks these tables against ``eval/fit/results.json``."""
 
 PHENOTYPE_ERR: dict[str, tuple[float, float]] = {
-    "gender": (0.049, 0.371), "muscle": (0.023, 0.174), "weight": (0.093, 0.174), "proportions": (-0.042, 0.164)}
+    "gender": (0.049, 0.370), "muscle": (0.023, 0.174), "weight": (0.093, 0.175), "proportions": (-0.042, 0.163)}
 """(mean, standard deviation) of the fitter's phenotype error on the same people, added to the
 true values (then clipped to [0, 1]); gender is barely determined by landmarks and a mask."""
 

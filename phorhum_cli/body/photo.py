@@ -161,17 +161,20 @@ def fit_photo(image_rgb: np.ndarray, name: str = "image", device="cpu", cfg: Fit
               progress=None, matte: bool = True) -> PhotoFit:
     """Detect the person in a photo, crop it like ``reconstruct`` does and fit the body.
 
-    ``matte``: whiten the crop's background with the detector's segmentation before the landmarks
-    are found, as ``reconstruct`` does for the shipped model (``input_matte``), so both commands
-    fit the same body. Unmatted, a portrait's padding (the photo's edge colour) and background
-    misled MediaPipe on matplotlib_grace_hopper: hips in the chest, the legs fitted in a split."""
+    ``matte``: crop it as ``reconstruct`` does for the shipped model (``input_matte``), so both
+    commands fit the same body: the landmarks of a partial person (a portrait) are then found on
+    the crop whitened by the detector's segmentation — unmatted, a portrait's padding and
+    background misled MediaPipe on matplotlib_grace_hopper: hips in the chest, the legs fitted in
+    a split —, those of a full-height person on the crop as photographed, which the whitening
+    cost 20 mm on generated side views (``CropResult.landmark_crop``). The detector's
+    segmentation is the fit's silhouette either way."""
     from ..detect import crop_person
 
     t0 = time.perf_counter()
     res = crop_person(image_rgb, name=name, size=512, matte=matte)
     t_det = time.perf_counter() - t0
     body = get_body(device)
-    fit, lm, t_lm = fit_crop(body, res.crop, res.mask, name, cfg, progress, res.transform, image_rgb.shape)
+    fit, lm, t_lm = fit_crop(body, res.landmark_crop(), res.mask, name, cfg, progress, res.transform, image_rgb.shape)
     info = {"box": [float(v) for v in res.box], "transform": res.transform}
     return PhotoFit(fit=fit, landmarks=lm, crop=res.crop, crop_info=info,
                     seconds={"detect": t_det, "landmarks": t_lm, "fit": fit.seconds})

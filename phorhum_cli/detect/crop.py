@@ -54,6 +54,21 @@ class CropResult:
     method: str = ""
     """Detector that found the person."""
     extra: dict = field(default_factory=dict)
+    unmatted: np.ndarray | None = None
+    """(S, S, 3) uint8: with ``matte``, the same crop before its background was whitened (padded
+    as ``pad`` says); None otherwise."""
+
+    def landmark_crop(self) -> np.ndarray:
+        """The crop the body fit finds MediaPipe's landmarks on: the unmatted one for a person
+        whose full height is in the photo, the matted one for a partial person. On 120 generated
+        full-height people (``benchmarks/fit.py --matte detector``) the whitened background cost
+        the side views 20 mm PA-MPJPE (63 against 44 mm; up to 263 mm where the matte stopped at
+        a dress's hem or white trousers vanished into the white); in a portrait, which fills a
+        small part of its crop, the photo's own background misled MediaPipe (Grace Hopper's hips in
+        her chest), and the matte is what keeps the landmarks on the person."""
+        if self.unmatted is None or self.partial:
+            return self.crop
+        return self.unmatted
 
     def to_json(self) -> dict:
         """Everything but the pixels, JSON-ready."""
@@ -225,12 +240,7 @@ def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
     work, k = _working_copy(image_rgb, WORK_SCALE * size / window[2])
     person_mask = (None if person.mask is None else
                    refine_matte(work, resize_mask(person.mask, work.shape[:2]), matte_cfg))
-    src = work
-    if matte and person_mask is not None:
-        a = person_mask[..., None]
-        src = (work * a + 255.0 * (1 - a)).astype(np.uint8)
-        fill = (255, 255, 255)
-    elif pad == "white":
+    if pad == "white":
         fill = (255, 255, 255)
     elif pad == "edge":
         fill = None
@@ -238,16 +248,24 @@ def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
         fill = tuple(int(v) for v in background_colour(work, person_mask))
     else:
         raise ConfigError(f"pad {pad!r} must be one of background, white, edge")
-    if fill is None:
-        crop, tf = warp_window(src, window, size, None, cv2.INTER_LINEAR, source_scale=k)
-    else:
-        crop, tf = warp_window(src, window, size, fill, source_scale=k)
+
+    def cut(src, fill):
+        if fill is None:
+            return warp_window(src, window, size, None, cv2.INTER_LINEAR, source_scale=k)
+        return warp_window(src, window, size, fill, source_scale=k)
+
+    crop, tf = cut(work, fill)
+    unmatted = None
+    if matte and person_mask is not None:
+        a = person_mask[..., None]
+        unmatted = crop
+        crop, tf = cut((work * a + 255.0 * (1 - a)).astype(np.uint8), (255, 255, 255))
     mask = None
     if person_mask is not None:
         mask, _ = warp_window(person_mask, window, size, 0.0, cv2.INTER_LINEAR, source_scale=k)
     return CropResult(crop=crop, box=tuple(float(v) for v in person.box), transform=tf, mask=mask,
                       full_height=float(full_h), partial=bool(partial), method=person.method,
-                      extra={"score": round(person.score, 3)})
+                      extra={"score": round(person.score, 3)}, unmatted=unmatted)
 
 
 def crop_people(image_rgb: np.ndarray, name: str = "image", all_people: bool = False, size: int = 512,

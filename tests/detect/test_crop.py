@@ -238,3 +238,28 @@ def test_a_large_photo_is_detected_on_a_reduced_copy_in_its_own_pixels():
     a, b = crop_person(img), crop_person(big)
     np.testing.assert_allclose(np.asarray(b.transform["window"]) / 5.0, a.transform["window"], rtol=0.01, atol=3.0)
     assert np.abs(a.mask - b.mask).mean() < 0.01
+
+
+def test_a_full_height_persons_landmarks_are_found_on_the_unmatted_crop():
+    """With ``matte`` the crop's background is white, and the unmatted crop beside it is the same
+    cut without the whitening; the body fit reads a full-height person's landmarks from that one,
+    a partial person's (a portrait) from the matted crop."""
+    import dataclasses
+
+    from phorhum_cli.render.mesh_render import render_mesh
+
+    m = _humanoid().apply_translation([0.6, -0.1, 4.5])
+    col, mask = render_mesh(m.vertices, m.faces, np.full((len(m.vertices), 3), 0.6), 300, 480)
+    img = np.where(mask[..., None], col * 255, 30).astype(np.uint8)
+    person = Person(box=tuple(float(v) for v in _box(mask)), score=1.0, mask=mask.astype(np.float32),
+                    method="test")
+    r = crop_from_person(img, person, size=256, matte=True)
+    plain = crop_from_person(img, person, size=256)
+    assert plain.unmatted is None and plain.landmark_crop() is plain.crop
+    np.testing.assert_array_equal(r.unmatted, plain.crop)
+    assert r.crop[0, 0].tolist() == [255, 255, 255] and abs(int(r.unmatted[0, 0, 0]) - 30) <= 2
+    inside = r.mask > 0.99
+    d = np.abs(r.crop[inside].astype(int) - r.unmatted[inside])  # the person is the same pixels
+    assert d.max() <= 2 and d.mean() < 0.01  # (but where the warp mixes in a matte below 1)
+    assert not r.partial and r.landmark_crop() is r.unmatted
+    assert dataclasses.replace(r, partial=True).landmark_crop() is r.crop
