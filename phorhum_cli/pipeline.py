@@ -338,8 +338,12 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                 resolution: int = 256, device: str = "auto", fmt: str = "glb", detect: bool = True,
                 texture: bool = False, texture_size: int = 2048, overwrite: bool = False,
                 progress: ProgressFn | None = None, model=None, albedo: str = "photo",
-                silhouette: bool = False, precision: str = "auto") -> dict:
+                silhouette: bool = False, precision: str = "auto", landmark_image: np.ndarray | None = None) -> dict:
     """Reconstruct ``image_path`` into ``out_dir/<stem>/``; return the result record (result.json).
+
+    ``landmark_image``: with ``detect=False``, the picture (same size as the image) the body fit
+    finds its landmarks on instead of the image itself: a group photo's person cut out without
+    the whitening (``detect.crop.CropResult.landmark_crop``).
 
     ``silhouette``: keep the surface inside the cone of the detector's matte
     (``MeshConfig.silhouette``; off by default, see there). ``precision``: the meshing's
@@ -399,7 +403,10 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
         from .errors import NoPersonError
 
         try:
-            fit, lm, t_lm = fit_crop(body_model, (crop_info or {}).get("landmark_crop", crop),
+            if landmark_image is not None and np.shape(landmark_image) != np.shape(crop):
+                raise ConfigError(f"the landmark picture is {np.shape(landmark_image)}, the image {np.shape(crop)}")
+            fit, lm, t_lm = fit_crop(body_model, (crop_info or {}).get(
+                                         "landmark_crop", crop if landmark_image is None else landmark_image),
                                      None if crop_info is None else crop_info["mask"],
                                      str(image_path), progress=progress,
                                      transform=None if crop_info is None else crop_info["transform"],
@@ -649,7 +656,8 @@ def reconstruct_group(image_path: str | Path, out_dir: str | Path = "out", check
     for p in people:
         rec = reconstruct(group_dir / p["crop"], out_root, checkpoint=checkpoint, resolution=resolution,
                           device=device, fmt=fmt, detect=False, texture=texture, texture_size=texture_size,
-                          overwrite=overwrite, progress=progress, model=model, albedo=albedo, precision=precision)
+                          overwrite=overwrite, progress=progress, model=model, albedo=albedo, precision=precision,
+                          landmark_image=crops[p["index"]].landmark_crop())
         p["result"] = Path(rec["out_dir"]).name
         p["stats"], p["seconds"] = rec["stats"], round(sum(rec["timings"].values()), 2)
         p["placement"] = person_placement(p["transform"], cam, _result_vertices(rec["out_dir"]),

@@ -215,7 +215,7 @@ def resize_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 
 def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
                      margin: float | None = None, matte: bool = False, pad: str = "background",
-                     matte_cfg: MatteConfig = MatteConfig()) -> CropResult:
+                     matte_cfg: MatteConfig = MatteConfig(), others: np.ndarray | None = None) -> CropResult:
     """Crop one detected person, framed like training: -> CropResult.
 
     margin : share of the crop side left above and below a full-height person (default
@@ -224,6 +224,9 @@ def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
     pad : colour outside the photo: ``background`` (median border colour), ``white`` or ``edge``.
     matte_cfg : how the detector's mask is refined on the photo's edges before it is used
         (:func:`.matte.refine_matte`); the framing keeps the detector's own box.
+    others : (h, w) float in [0, 1], any resolution of the photo: the other people of a group
+        photo, whitened (where this person's mask does not cover them) in the ``unmatted`` crop
+        the body fit reads, so MediaPipe's single-person model cannot take a neighbour's limbs.
     """
     import cv2
 
@@ -257,8 +260,11 @@ def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
     crop, tf = cut(work, fill)
     unmatted = None
     if matte and person_mask is not None:
-        a = person_mask[..., None]
         unmatted = crop
+        if others is not None:
+            o = np.clip(resize_mask(others, work.shape[:2]) - person_mask, 0.0, 1.0)[..., None]
+            unmatted, _ = cut((work * (1.0 - o) + 255.0 * o).astype(np.uint8), fill)
+        a = person_mask[..., None]
         crop, tf = cut((work * a + 255.0 * (1 - a)).astype(np.uint8), (255, 255, 255))
     mask = None
     if person_mask is not None:
@@ -305,7 +311,16 @@ def crop_group(image_rgb: np.ndarray, name: str = "image", config=None, size: in
         hint = (f" ({len(skipped)} skipped: {why}); lower the thresholds" if skipped
                 else "; pass a photo with clearly visible, mostly upright people")
         raise NoPersonError(f"{name}: no person found{hint}")
-    crops = [crop_from_person(img, p, size=size, margin=margin, matte=matte, pad=pad) for p in found]
+    masks = [p.mask for p in found]
+    shape = next((m.shape for m in masks if m is not None), None)
+    masks = [None if m is None else resize_mask(m, shape) for m in masks]
+
+    def others(i):  # the union of the other people's masks (whitened in the crop the fit reads)
+        rest = [m for j, m in enumerate(masks) if j != i and m is not None]
+        return np.maximum.reduce(rest) if rest else None
+
+    crops = [crop_from_person(img, p, size=size, margin=margin, matte=matte, pad=pad, others=others(i))
+             for i, p in enumerate(found)]
     return crops, skipped
 
 

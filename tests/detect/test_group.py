@@ -271,3 +271,24 @@ def test_a_dark_group_photo_is_looked_at_brightened():
     matched = _match(res.people, visible)
     assert sorted(k for k, _ in matched) == list(range(len(heights)))  # one detection each
     assert min(iou for _, iou in matched) > 0.8
+
+
+def test_a_group_persons_landmark_crop_has_the_neighbours_whitened():
+    """The crop the body fit reads for one person of a group is the photo as taken, but for the
+    other people, whitened where this person does not cover them: MediaPipe's single-person model
+    must not take a neighbour's limbs."""
+    from phorhum_cli.detect import crop_from_person, crop_group
+
+    img, visible, _ = compose_group(1280, 720, [520, 560], [0, 0.25], seed=1)
+    crops, _ = crop_group(img, name="pair.png", matte=True)
+    people = G.detect_group(img).people
+    assert len(crops) == 2 == len(people)
+    for i, c in enumerate(crops):
+        alone = crop_from_person(img, people[i], matte=True).unmatted  # no one whitened
+        lm = c.landmark_crop()
+        assert lm is c.unmatted and lm.shape == alone.shape
+        changed = np.abs(lm.astype(int) - alone).max(-1) > 8
+        assert changed.mean() > 0.02  # the neighbour's part of the crop
+        assert lm[changed].min(-1).mean() > 230  # is white
+        own = c.mask > 0.99
+        assert changed[own].mean() < 0.01  # and the person's own pixels are untouched
