@@ -191,9 +191,11 @@ def _image_scores(prefix: str, gt: dict, rec: dict, mask: np.ndarray, keys: Iter
     return out
 
 
-def example_body(ex: Example, how: str = "fit", device="cpu"):
+def example_body(ex: Example, how: str = "fit", device="cpu", silhouette: np.ndarray | None = None):
     """The BodySDF a body-prior network reconstructs ``ex`` around: fitted to its picture like a
-    photo's (``fit``) or its true body (``true``), depth-normalised either way."""
+    photo's (``fit``) or its true body (``true``), depth-normalised either way. ``silhouette``:
+    (R, R) matte the fit uses instead of the landmark model's own (the detector's, as a photo's
+    full-height person is fitted: ``detect.crop.CropResult.landmark_crop``)."""
     import cv2
 
     from ..body.field import body_sdf
@@ -207,7 +209,7 @@ def example_body(ex: Example, how: str = "fit", device="cpu"):
     if how != "fit":
         raise ConfigError(f"body {how!r} must be 'fit' or 'true'")
     img = cv2.resize(ex.image, (512, 512), interpolation=cv2.INTER_LINEAR)
-    fit, _, _ = fit_crop(body, img, None, ex.name)
+    fit, _, _ = fit_crop(body, img, silhouette, ex.name)
     return body_sdf(body, fit.params)
 
 
@@ -263,7 +265,8 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
         from ..errors import NoPersonError
 
         try:
-            kw["body"] = example_body(ex, settings.body, device)
+            kw["body"] = example_body(ex, settings.body, device,
+                                      matte if settings.matte == "detector" and matte.max() > 0.5 else None)
         except NoPersonError as exc:
             # what reconstruct does when no body can be fitted: the body-free network
             from ..io.checkpoints import BODY_FREE_WEIGHTS, load_model
