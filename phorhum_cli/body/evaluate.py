@@ -30,10 +30,10 @@ CROP = 512
 
 
 MATTES = ("none", "detector")
-"""How ``evaluate_example`` fits a generated picture: with the landmark model's own segmentation as
-the silhouette (``none``), or with the detector's refined segmentation as the fit's silhouette instead of the landmark model's own
-(``detector``: what ``phorhum fit`` and ``reconstruct`` do with the crop of a photo whose person
-is seen full height, ``detect.crop.CropResult.landmark_crop``)."""
+"""The silhouette ``evaluate_example`` fits a generated picture's body to: the landmark model's own
+segmentation (``none``) or the detector's refined one (``detector``: what ``phorhum fit`` and
+``reconstruct`` do for a photo of a full-height person, whose landmarks are found on the crop as
+photographed, ``detect.crop.CropResult.landmark_crop``; every generated person is full height)."""
 
 
 def evaluate_example(body: AnnyBody, ex: dict, cfg: FitConfig = FitConfig(), iou_points: int = 100_000,
@@ -58,9 +58,6 @@ def evaluate_example(body: AnnyBody, ex: dict, cfg: FitConfig = FitConfig(), iou
         if mask is None:
             row.update(failed=True, reason="the detector finds nobody")
             return row
-        # a full-height person's landmarks are found on the crop as photographed, the matte being
-        # the fit's silhouette (detect.crop.CropResult.landmark_crop); every generated person is
-        # full-height
     try:
         fit, lm, t_lm = fit_crop(body, img, mask, f"example {meta['index']}", cfg)
     except NoPersonError as exc:

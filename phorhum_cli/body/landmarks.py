@@ -239,9 +239,6 @@ def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = Fal
         seg = None if res.segmentation_mask is None else np.asarray(res.segmentation_mask, np.float32)
         return found, seg
 
-    def union(a, b):
-        return b if a is None else a if b is None else np.maximum(a, b)
-
     with quiet_native_stderr(), mp.solutions.pose.Pose(
             static_image_mode=True, enable_segmentation=True, model_complexity=1,
             min_detection_confidence=0.5) as pose:
@@ -253,19 +250,19 @@ def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = Fal
             lum = min(lum_person, lum_scene)
             if lum < brighten_below:
                 lit, lit_mask = run(pose, brightened(crop_rgb, lum))
-                if lit is not None and found is not None and not _whole_run_wins(
-                        found, lit, lum_scene, brighten_below):
-                    if lum_person < brighten_below:  # a dark person: fill in what the first run missed
-                        if lum_person != lum:
-                            lit, lit_mask = run(pose, brightened(crop_rgb, lum_person))
-                        if lit is not None:
-                            found = _merge_runs(found, lit, fill_below=BRIGHT_FILL_BELOW)
-                    else:
-                        lit = None
-                elif lit is not None:
+                if lit is None:
+                    pass
+                elif found is None or _whole_run_wins(found, lit, lum_scene, brighten_below):
                     found = lit
+                elif lum_person < brighten_below:  # a dark person: fill in only what the first run missed
+                    if lum_person != lum:  # brightened from the person's own luminance
+                        lit, lit_mask = run(pose, brightened(crop_rgb, lum_person))
+                    if lit is not None:
+                        found = _merge_runs(found, lit, fill_below=BRIGHT_FILL_BELOW)
+                else:  # a dark scene, a person bright enough: the first run stands
+                    lit = None
                 if lit is not None:
-                    mask = union(mask, lit_mask)
+                    mask = lit_mask if mask is None or lit_mask is None else np.maximum(mask, lit_mask)
     if found is None:
         raise NoPersonError(f"{name}: MediaPipe Pose found no body landmarks; pass a photo with one clearly "
                             "visible, mostly upright person")

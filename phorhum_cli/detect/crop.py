@@ -257,15 +257,17 @@ def crop_from_person(image_rgb: np.ndarray, person: P.Person, size: int = 512,
             return warp_window(src, window, size, None, cv2.INTER_LINEAR, source_scale=k)
         return warp_window(src, window, size, fill, source_scale=k)
 
-    crop, tf = cut(work, fill)
     unmatted = None
     if matte and person_mask is not None:
-        unmatted = crop
-        if others is not None:
+        seen = work
+        if others is not None:  # the neighbours whitened where this person does not cover them
             o = np.clip(resize_mask(others, work.shape[:2]) - person_mask, 0.0, 1.0)[..., None]
-            unmatted, _ = cut((work * (1.0 - o) + 255.0 * o).astype(np.uint8), fill)
+            seen = (work * (1.0 - o) + 255.0 * o).astype(np.uint8)
+        unmatted, _ = cut(seen, fill)
         a = person_mask[..., None]
         crop, tf = cut((work * a + 255.0 * (1 - a)).astype(np.uint8), (255, 255, 255))
+    else:
+        crop, tf = cut(work, fill)
     mask = None
     if person_mask is not None:
         mask, _ = warp_window(person_mask, window, size, 0.0, cv2.INTER_LINEAR, source_scale=k)
