@@ -18,7 +18,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
+
+# torch is not imported here: detection reads this module's constants, and keeping it free of
+# torch's ~1.7 s import lets a photo's detection start before torch is loaded (the functions
+# below take tensors and use their methods; ``ray_directions_ndc`` imports torch itself).
 
 FOCAL: float = 2.5
 """Focal length in NDC units (half-image = 1). Vertical field of view 2*atan(1/FOCAL) = 43.6 deg."""
@@ -81,6 +84,8 @@ def ray_directions(height: int, width: int) -> np.ndarray:
 
 def ray_directions_ndc(uv: torch.Tensor) -> torch.Tensor:
     """Unit ray directions through NDC positions: (..., 2) -> (..., 3)."""
+    import torch
+
     d = torch.cat([uv / FOCAL, torch.ones_like(uv[..., :1])], dim=-1)
     return d / d.norm(dim=-1, keepdim=True)
 

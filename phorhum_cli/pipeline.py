@@ -273,7 +273,11 @@ def find_person_crop(image: np.ndarray, name: str, matte: bool = False):
     """
     from .detect import crop_person  # raises NoPersonError naming the file
 
-    res = crop_person(image, name=name, matte=matte)
+    return crop_and_info(crop_person(image, name=name, matte=matte), matte)
+
+
+def crop_and_info(res, matte: bool):
+    """(crop, crop info) of a ``detect.CropResult`` as :func:`find_person_crop` returns them."""
     return res.crop, {"box": [float(v) for v in res.box], "transform": res.transform, "matte": matte,
                       "mask": res.mask, "landmark_crop": res.landmark_crop()}
 
@@ -338,8 +342,13 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                 resolution: int = 256, device: str = "auto", fmt: str = "glb", detect: bool = True,
                 texture: bool = False, texture_size: int = 2048, overwrite: bool = False,
                 progress: ProgressFn | None = None, model=None, albedo: str = "photo",
-                silhouette: bool = False, precision: str = "auto", landmark_image: np.ndarray | None = None) -> dict:
+                silhouette: bool = False, precision: str = "auto", landmark_image: np.ndarray | None = None,
+                early=None) -> dict:
     """Reconstruct ``image_path`` into ``out_dir/<stem>/``; return the result record (result.json).
+
+    ``early``: a ``body.detection.EarlyDetection`` started on this image before torch was
+    loaded (the command line does): its crop and landmarks are used where it has them, else
+    detection runs here as without it.
 
     ``landmark_image``: with ``detect=False``, the picture (same size as the image) the body fit
     finds its landmarks on instead of the image itself: a group photo's person cut out without
@@ -381,7 +390,15 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     if model.cfg.prior == "body":
         prefetch_body_setup(dev)
     crop_info = None
-    if detect:
+    detected = None  # body.detection.Detected: the crop and landmarks found by the early process
+    if detect and early is not None:
+        detected = early.result(image_path)
+        if detected is not None and (detected.matte != bool(model.cfg.input_matte)
+                                     or tuple(detected.image_shape) != tuple(image.shape)):
+            detected = None  # made for another network's input or another picture: redo it here
+    if detected is not None:
+        crop, crop_info = crop_and_info(detected.crop, model.cfg.input_matte)
+    elif detect:
         crop, crop_info = find_person_crop(image, name=str(image_path), matte=model.cfg.input_matte)
     else:
         crop = image
@@ -410,7 +427,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                                      None if crop_info is None else crop_info["mask"],
                                      str(image_path), progress=progress,
                                      transform=None if crop_info is None else crop_info["transform"],
-                                     image_shape=image.shape)
+                                     image_shape=image.shape, detected=detected)
         except NoPersonError as exc:  # detected, but Pose finds no landmarks in the crop
             fit, lm, t_lm = None, None, 0.0
             fit_error = str(exc)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import NoPersonError
-from .model import KEYPOINTS
+from .constants import KEYPOINTS
 
 # BlazePose index of each of Anny's regressor keypoints (-1: BlazePose has none).
 _BLAZE = {"nose": 0, "left_eye": 2, "right_eye": 5, "left_ear": 7, "right_ear": 8,

@@ -22,22 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from .constants import ANNY_TO_CAMERA, KEYPOINTS, PHENOTYPES
+
 log = logging.getLogger(__name__)
-
-ANNY_TO_CAMERA = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-"""Anny body frame (Z up, facing -Y) -> camera frame (y down): facing the camera, the person's
-left hand on the image's right (same matrix as ``synth.scene.ANNY_TO_CAMERA``)."""
-
-PHENOTYPES: tuple[str, ...] = ("gender", "age", "muscle", "weight", "height", "proportions")
-"""Anny's phenotype labels, each in [0, 1]."""
-
-KEYPOINTS: tuple[str, ...] = (
-    "nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
-    "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
-    "right_knee", "left_ankle", "right_ankle", "left_big_toe", "right_big_toe", "left_small_toe",
-    "right_small_toe", "left_heel", "right_heel")
-"""Keypoints of Anny's own regressor (``anny.keypoints.KeypointsRegressor.coco``): COCO-17 plus
-COCO-WholeBody's six foot points (heels and toes, BlazePose 29-32)."""
 
 _lock = threading.Lock()
 _cache: dict[str, "AnnyBody"] = {}

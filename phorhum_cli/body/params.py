@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from .model import ANNY_TO_CAMERA, PHENOTYPES
+from .constants import ANNY_TO_CAMERA, PHENOTYPES
 
 BODY_FORMAT = "phorhum-body/1"
 

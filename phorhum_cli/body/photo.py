@@ -45,16 +45,23 @@ class PhotoFit:
 
 def fit_crop(body: AnnyBody, crop_rgb: np.ndarray, mask: np.ndarray | None = None, name: str = "image",
              cfg: FitConfig = FitConfig(), progress=None, transform: dict | None = None,
-             image_shape: tuple[int, ...] | None = None) -> tuple[FitResult, Landmarks, float]:
+             image_shape: tuple[int, ...] | None = None, detected=None) -> tuple[FitResult, Landmarks, float]:
     """Fit a body to a training-framed square crop; returns (fit, landmarks, landmark seconds).
+
+    ``detected``: a ``body.detection.Detected`` for this crop; its landmarks are used instead of
+    running MediaPipe here when it has them and found them with ``cfg``'s landmark settings.
 
     Landmarks the photo cannot show are not fitted (:func:`drop_unseen`): with the crop's
     ``transform`` (``detect``'s) and the original photo's ``image_shape``, those outside the photo
     (in the crop's padding), and always those of parts :func:`unseen_parts` finds missing."""
     t0 = time.perf_counter()
-    lm = calibrate(detect_landmarks(crop_rgb, name, flip=cfg.landmark_flip,
-                                       brighten_below=cfg.landmark_brighten), scale=cfg.landmark_calibration)
-    t_lm = time.perf_counter() - t0
+    if (detected is not None and detected.landmarks is not None and detected.flip == cfg.landmark_flip
+            and detected.brighten_below == cfg.landmark_brighten):
+        raw, t_lm = detected.landmarks, detected.landmark_seconds
+    else:
+        raw = detect_landmarks(crop_rgb, name, flip=cfg.landmark_flip, brighten_below=cfg.landmark_brighten)
+        t_lm = time.perf_counter() - t0
+    lm = calibrate(raw, scale=cfg.landmark_calibration)
     lm = drop_unseen(lm, transform, image_shape, cfg.min_visibility)
     if mask is None and lm.mask is not None:  # the landmark model's own, refined as detect refines its matte
         from ..detect.matte import refine_matte

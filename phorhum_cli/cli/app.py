@@ -73,7 +73,8 @@ def run() -> None:
     ``reconstruct`` on this 2-core machine, about a tenth of it, after every file was written and
     renamed into place. Those commands leave nothing for exit handlers to do: their outputs are
     complete and closed before :func:`main` returns, their temporary folders are removed by
-    their own code, and they start no worker processes. ``train``, ``synth`` and ``evaluate``
+    their own code, and the one worker process they may start (``reconstruct``'s early detection,
+    ``body.detection``) has ended or been stopped before :func:`main` returns. ``train``, ``synth`` and ``evaluate``
     (worker processes, process groups, minutes of work) and every failure exit normally.
     :func:`main` itself never does this: the tests run it in-process."""
     try:

@@ -37,6 +37,23 @@ def reconstruct(
     preview PNGs (front/back normals, albedo, shaded) and result.json. With --all, the same for
     every person found, plus the group folder with each person's crop, mask, box and transform.
     """
+    early = None
+    if detect and not all_people and images:
+        # the first photo's detection and landmarks start now, in a torch-free process on the
+        # other core, while torch and the network load here (body.detection: ~1 s of a run)
+        from ..body.detection import EarlyDetection
+
+        early = EarlyDetection(images[0])
+    try:
+        _reconstruct(images, out, resolution, checkpoint, device, fmt, detect, texture, texture_size, overwrite,
+                     all_people, min_height, silhouette, albedo, precision, fov, early)
+    finally:
+        if early is not None:
+            early.close()
+
+
+def _reconstruct(images, out, resolution, checkpoint, device, fmt, detect, texture, texture_size, overwrite,
+                 all_people, min_height, silhouette, albedo, precision, fov, early) -> None:
     from rich.table import Table
 
     from ..io.checkpoints import load_model, resolve_device
@@ -79,7 +96,8 @@ def reconstruct(
         with progress_callback() as cb:
             rec = run(image, out, checkpoint=checkpoint, resolution=resolution, device=device, fmt=fmt,
                       detect=detect, texture=texture, texture_size=texture_size, overwrite=overwrite,
-                      progress=cb, model=model, albedo=albedo, silhouette=silhouette, precision=precision)
+                      progress=cb, model=model, albedo=albedo, silhouette=silhouette, precision=precision,
+                      early=early)
         st, tm = rec["stats"], rec["timings"]
         table.add_row(str(image), f"{st['vertices']:,}", f"{st['faces']:,}",
                       f"{st['queries']:,} ({100 * st['query_fraction']:.1f} %)",
