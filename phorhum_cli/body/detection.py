@@ -47,7 +47,8 @@ FORMAT = "phorhum-early-detection/1"
 class Detected:
     """What the worker found: the crop (``detect.CropResult``), the landmarks on its
     ``landmark_crop()`` (``body.landmarks.Landmarks``, or None where MediaPipe found too few:
-    the caller's fit then runs them itself and raises as before), and their seconds."""
+    the caller's fit then runs them itself and raises as before), the settings they were made
+    with, and their seconds in the worker."""
 
     crop: object
     landmarks: object | None
@@ -57,6 +58,8 @@ class Detected:
     matte: bool
     image_shape: tuple[int, ...]
     """(H, W, 3) of the photo as the worker loaded it."""
+    detect_seconds: float = 0.0
+    """The worker's seconds in ``crop_person``."""
 
 
 def run(image_path: str, out_path: str, matte: bool = CROP_MATTE, flip: bool = LANDMARK_FLIP,
@@ -69,7 +72,9 @@ def run(image_path: str, out_path: str, matte: bool = CROP_MATTE, flip: bool = L
     from .landmarks import detect_landmarks
 
     image = load_image(image_path)
+    t = time.perf_counter()
     res = crop_person(image, name=str(image_path), matte=matte)
+    t_det = time.perf_counter() - t
     t = time.perf_counter()
     lm = None
     try:
@@ -81,7 +86,7 @@ def run(image_path: str, out_path: str, matte: bool = CROP_MATTE, flip: bool = L
             "box": [float(v) for v in res.box], "transform": res.transform, "full_height": float(res.full_height),
             "partial": bool(res.partial), "method": res.method, "extra": res.extra,
             "flip": bool(flip), "brighten_below": float(brighten_below), "matte": bool(matte),
-            "landmark_seconds": t_lm, "landmarks": lm is not None,
+            "detect_seconds": t_det, "landmark_seconds": t_lm, "landmarks": lm is not None,
             "landmarks_brightened": bool(lm.brightened) if lm is not None else False,
             "landmarks_size": int(lm.size) if lm is not None else 0}
     arrays = {"crop": res.crop}
@@ -117,7 +122,7 @@ def load(path: str | Path) -> Detected:
                            brightened=meta["landmarks_brightened"])
     return Detected(crop=crop, landmarks=lm, landmark_seconds=float(meta["landmark_seconds"]), flip=meta["flip"],
                     brighten_below=meta["brighten_below"], matte=meta["matte"],
-                    image_shape=tuple(meta["image_shape"]))
+                    image_shape=tuple(meta["image_shape"]), detect_seconds=float(meta["detect_seconds"]))
 
 
 class EarlyDetection:

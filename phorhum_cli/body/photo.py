@@ -165,7 +165,7 @@ def unseen_parts(lm: Landmarks, min_visibility: float = FitConfig.min_visibility
 
 
 def fit_photo(image_rgb: np.ndarray, name: str = "image", device="cpu", cfg: FitConfig = FitConfig(),
-              progress=None, matte: bool = True) -> PhotoFit:
+              progress=None, matte: bool = True, detected=None) -> PhotoFit:
     """Detect the person in a photo, crop it like ``reconstruct`` does and fit the body.
 
     ``matte``: crop it as ``reconstruct`` does for the shipped model (``input_matte``), so both
@@ -174,14 +174,23 @@ def fit_photo(image_rgb: np.ndarray, name: str = "image", device="cpu", cfg: Fit
     background misled MediaPipe on matplotlib_grace_hopper: hips in the chest, the legs fitted in
     a split —, those of a full-height person on the crop as photographed, which the whitening
     cost 20 mm on generated side views (``CropResult.landmark_crop``). The detector's
-    segmentation is the fit's silhouette either way."""
+    segmentation is the fit's silhouette either way.
+
+    ``detected``: a ``body.detection.Detected`` of this photo (the early detection process):
+    its crop and landmarks are used where they were made the same way, else detection runs here."""
     from ..detect import crop_person
 
     t0 = time.perf_counter()
-    res = crop_person(image_rgb, name=name, size=512, matte=matte)
-    t_det = time.perf_counter() - t0
+    if detected is not None and (detected.matte != matte or tuple(detected.image_shape) != tuple(image_rgb.shape)):
+        detected = None
+    if detected is not None:
+        res, t_det = detected.crop, detected.detect_seconds
+    else:
+        res = crop_person(image_rgb, name=name, size=512, matte=matte)
+        t_det = time.perf_counter() - t0
     body = get_body(device)
-    fit, lm, t_lm = fit_crop(body, res.landmark_crop(), res.mask, name, cfg, progress, res.transform, image_rgb.shape)
+    fit, lm, t_lm = fit_crop(body, res.landmark_crop(), res.mask, name, cfg, progress, res.transform, image_rgb.shape,
+                             detected=detected)
     info = {"box": [float(v) for v in res.box], "transform": res.transform}
     return PhotoFit(fit=fit, landmarks=lm, crop=res.crop, crop_info=info,
                     seconds={"detect": t_det, "landmarks": t_lm, "fit": fit.seconds})

@@ -27,14 +27,8 @@ def fit(
     """
     import logging
 
-    from rich.table import Table
-
-    from ..body.model import get_body
-    from ..body.photo import fit_photo, save_fit, unseen_parts
     from ..errors import OutputError
-    from ..io.checkpoints import resolve_device
-    from ..io.images import check_writable_dir, load_image
-    from .common import console, progress_callback
+    from ..io.images import check_writable_dir
 
     logging.getLogger("absl").setLevel(logging.ERROR)
     out_root = check_writable_dir(out)
@@ -42,6 +36,27 @@ def fit(
         t = out_root / image.stem
         if not overwrite and ((t / "body.json").exists() or (t.exists() and not (t / "result.json").exists())):
             raise OutputError(f"{t} already holds a result; pass --overwrite to replace it or choose another --out")
+    # the first photo's detection and landmarks start now, in a torch-free process, while torch
+    # and the body load here (body.detection)
+    from ..body.detection import EarlyDetection
+
+    early = EarlyDetection(images[0]) if images else None
+    try:
+        _fit(images, out_root, device, overwrite, early)
+    finally:
+        if early is not None:
+            early.close()
+
+
+def _fit(images, out_root, device, overwrite, early) -> None:
+    from rich.table import Table
+
+    from ..body.model import get_body
+    from ..body.photo import fit_photo, save_fit, unseen_parts
+    from ..io.checkpoints import resolve_device
+    from ..io.images import load_image
+    from .common import console, progress_callback
+
     dev = resolve_device(device)
     body = get_body(dev)
     table = Table(title="phorhum fit")
@@ -50,7 +65,8 @@ def fit(
     for image in images:
         img = load_image(image)
         with progress_callback() as cb:
-            pf = fit_photo(img, name=str(image), device=dev, progress=cb)
+            pf = fit_photo(img, name=str(image), device=dev, progress=cb,
+                           detected=None if early is None else early.result(image))
         folder = save_fit(out_root, image.stem, body, pf, str(image), overwrite=overwrite)
         f = pf.fit
         if not f.converged:

@@ -90,3 +90,37 @@ def test_fit_uses_the_early_landmarks(monkeypatch):
                        matte=True, image_shape=(512, 512, 3))
     with pytest.raises(AssertionError, match="MediaPipe ran again"):
         photo.fit_crop(None, np.zeros((512, 512, 3), np.uint8), None, detected=other)
+
+
+def test_fit_photo_uses_the_early_crop(monkeypatch):
+    """``phorhum fit`` takes the worker's crop (and passes its landmarks on) instead of detecting
+    again; a crop made for another picture size is detected again."""
+    from phorhum_cli.body import photo
+    from phorhum_cli.detect import CropResult
+    import phorhum_cli.detect as detect_pkg
+
+    crop = CropResult(crop=np.zeros((512, 512, 3), np.uint8), box=(1.0, 2.0, 3.0, 4.0),
+                      transform={"scale": 1.0, "offset": [0.0, 0.0], "window": [0, 0, 512], "size": 512},
+                      mask=np.ones((512, 512), np.float32))
+    det = D.Detected(crop=crop, landmarks=None, landmark_seconds=0.0, flip=True, brighten_below=0.25, matte=True,
+                     image_shape=(600, 400, 3), detect_seconds=0.5)
+
+    def no_detection(*a, **k):
+        raise AssertionError("detected again")
+
+    monkeypatch.setattr(detect_pkg, "crop_person", no_detection)
+    seen = {}
+
+    def fake_fit_crop(body, crop_rgb, mask, name, cfg, progress, transform, image_shape, detected=None):
+        seen["detected"] = detected
+        from types import SimpleNamespace
+
+        return SimpleNamespace(seconds=1.0), None, 0.0
+
+    monkeypatch.setattr(photo, "fit_crop", fake_fit_crop)
+    monkeypatch.setattr(photo, "get_body", lambda device: None)
+    pf = photo.fit_photo(np.zeros((600, 400, 3), np.uint8), detected=det)
+    assert pf.crop_info["box"] == [1.0, 2.0, 3.0, 4.0] and pf.seconds["detect"] == 0.5
+    assert seen["detected"] is det
+    with pytest.raises(AssertionError, match="detected again"):
+        photo.fit_photo(np.zeros((300, 400, 3), np.uint8), detected=det)
