@@ -6,8 +6,9 @@ The accuracy set is a test split with one view per subject (held-out HDRIs, unse
 
     phorhum synth --out data/fitset --split test --count 60 --seed 3 --views-per-subject 1 --resolution 256
 
-Prints two Markdown tables (README "Body fit"): time per photo split into detection, landmarks
-and fit (median of 3 runs per photo; torch on 1 thread), and MPJPE / PA-MPJPE (mm), body IoU
+Prints Markdown tables (README "Body fit"): time per photo split into detection, landmarks
+and fit (median of 3 runs per photo, in this process; torch on 1 thread), the whole
+``phorhum fit`` process start to end (``--process-runs``), and MPJPE / PA-MPJPE (mm), body IoU
 (as placed, depth-aligned, Procrustes-aligned), 2D keypoint error (px of the 512 crop), depth
 error and facing accuracy per view class. Each picture is fitted as ``phorhum fit`` fits a photo
 of a full-height person (``--matte detector``: landmarks on the crop as photographed, the
@@ -30,6 +31,44 @@ sys.path.insert(0, str(ROOT))
 PHOTOS = ["examples/pifu_ryota.png", "examples/skimage_camera.png"]
 
 
+def process_table(runs: int) -> None:
+    """``phorhum fit PHOTO`` as a user runs it, start to end (Python's start, torch's import, Anny's
+    load, detection, landmarks, fit, files): median wall / user / system seconds of ``runs``
+    whole processes per photo, with the detection and landmarks in their early torch-free
+    process (``body.detection``, the default) and in-process (``PHORHUM_EARLY_DETECTION=0``),
+    runs interleaved."""
+    import os
+    import resource
+    import subprocess
+    import tempfile
+
+    from phorhum_cli.body.detection import ENV_SWITCH
+
+    modes = {"early detection (default)": "1", "in-process detection": "0"}
+    times: dict = {(p, m): [] for p in PHOTOS for m in modes}
+    with tempfile.TemporaryDirectory(prefix="phorhum-fitbench-") as tmp:
+        for _ in range(runs):
+            for p in PHOTOS:
+                for m, flag in modes.items():
+                    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    t = time.perf_counter()
+                    r = subprocess.run([sys.executable, "-m", "phorhum_cli", "fit", str(ROOT / p), "-o", tmp,
+                                        "--overwrite"], capture_output=True, text=True,
+                                       env={**os.environ, ENV_SWITCH: flag})
+                    wall = time.perf_counter() - t
+                    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    if r.returncode != 0:
+                        raise SystemExit(f"phorhum fit {p} failed: {r.stderr.strip()[-500:]}")
+                    times[(p, m)].append((wall, after.ru_utime - before.ru_utime, after.ru_stime - before.ru_stime))
+    print(f"\n`phorhum fit PHOTO` start to end, whole process, median of {runs} (runs interleaved):\n")
+    print("| photo | detection | wall s | user s | system s |")
+    print("|---|---|---|---|---|")
+    for p in PHOTOS:
+        for m in modes:
+            w, u, sy = (statistics.median(x[i] for x in times[(p, m)]) for i in range(3))
+            print(f"| {Path(p).name} | {m} | {w:.2f} | {u:.2f} | {sy:.2f} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", type=Path, default=ROOT / "data" / "fitset")
@@ -40,6 +79,8 @@ def main() -> None:
                     help="the fit's silhouette: the landmark model's own segmentation, or the detector's "
                          "as phorhum fit / reconstruct use it for a full-height person")
     ap.add_argument("--no-timing", action="store_true", help="accuracy table only")
+    ap.add_argument("--process-runs", type=int, default=3,
+                    help="whole `phorhum fit` processes per photo and mode for the start-to-end table (0: none)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a FitConfig field for both tables (e.g. landmark_flip=true)")
     args = ap.parse_args()
@@ -75,6 +116,8 @@ def main() -> None:
         f = runs[-1].fit
         print(f"| {Path(p).name} | {med['detect']:.2f} | {med['landmarks']:.2f} | {med['fit']:.2f} | "
               f"{sum(med.values()):.2f} | {f.facing} | {f.mean_residual_px:.1f} |")
+    if not args.no_timing and args.process_runs > 0:
+        process_table(args.process_runs)
     if not args.data.is_dir():
         print(f"\n(no accuracy table: {args.data} missing; see the docstring for the synth command)")
         return

@@ -42,6 +42,15 @@ reads unmatted crops gets its crop in-process."""
 
 FORMAT = "phorhum-early-detection/1"
 
+ENV_SWITCH = "PHORHUM_EARLY_DETECTION"
+"""Set to 0 to detect in-process instead (the same results, ~1 s slower; for debugging and
+``benchmarks/``'s before/after tables)."""
+
+
+def enabled() -> bool:
+    """Whether :class:`EarlyDetection` starts its process (:data:`ENV_SWITCH` is not 0)."""
+    return os.environ.get(ENV_SWITCH, "1").strip() != "0"
+
 
 @dataclass
 class Detected:
@@ -139,13 +148,15 @@ class EarlyDetection:
         self._out = os.path.join(self._dir, "detected.npz")
         self._result: Detected | None = None
         self._done = False
+        self._proc = None
+        if not enabled():
+            return
         try:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "phorhum_cli.body.detection", self.image_path, self._out],
                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         except OSError as exc:  # no process to be had: the caller works in-process
             log.debug("early detection not started: %s", exc)
-            self._proc = None
 
     def result(self, image_path: str | Path | None = None, timeout: float = 120.0) -> Detected | None:
         """The worker's :class:`Detected` for ``image_path`` (default: the one it was started on),

@@ -124,3 +124,9 @@ def test_fit_photo_uses_the_early_crop(monkeypatch):
     assert seen["detected"] is det
     with pytest.raises(AssertionError, match="detected again"):
         photo.fit_photo(np.zeros((300, 400, 3), np.uint8), detected=det)
+
+
+def test_switched_off_by_the_environment(monkeypatch):
+    monkeypatch.setenv(D.ENV_SWITCH, "0")
+    with D.EarlyDetection(EXAMPLE) as early:
+        assert early._proc is None and early.result() is None
