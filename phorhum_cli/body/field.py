@@ -15,6 +15,8 @@ closest point c held fixed, whose gradient is the exact distance gradient.
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import torch
 
@@ -22,6 +24,7 @@ N_FEATURES = 7
 """Channels of :meth:`BodySDF.features`: d, n (3), r (3)."""
 
 _K: dict = {}
+_K_LOCK = threading.Lock()  # the prefetch thread may be defining the kernel when the fit's caller needs it
 PARALLEL_MIN_POINTS = 8192
 """Closest-point queries are split over threads only when each thread gets at least this many."""
 _POOL: dict = {}
@@ -41,6 +44,11 @@ def _pool(threads: int):
 
 
 def _kernel():
+    with _K_LOCK:
+        return _kernel_locked()
+
+
+def _kernel_locked():
     if not _K:
         import warp as wp
 
@@ -210,7 +218,9 @@ def prepare(device: str | torch.device = "cpu") -> None:
     """Set up once per process what every body-prior reconstruction needs, ahead of time: the
     Anny body (Warp's start-up and Anny's cached model, ~1 s), its canonical coordinates and
     the closest-point kernel's module (Warp loads it at the first launch). Idempotent and safe
-    from a worker thread (``pipeline.reconstruct`` runs it beside detection)."""
+    from a worker thread (``pipeline.reconstruct`` runs it beside detection). The body comes
+    first and does not need Warp (``AnnyBody``: Anny without its Warp skinning), so the fit can
+    start while Warp's import (~0.8 s) and the kernel follow here."""
     from .model import get_body
 
     body = get_body(device)

@@ -45,20 +45,27 @@ class BodyOutput:
 class AnnyBody:
     """Anny with its keypoint regressor, callable with plain tensors.
 
-    Build it through :func:`get_body` (one per process: Anny's construction takes ~1 s once its
-    cache exists, ~3 min the first time on a machine).
+    Build it through :func:`get_body` (one per process: Anny's construction takes ~0.1 s once
+    its cache exists, ~3 min the first time on a machine).
     """
 
     def __init__(self, device: str | torch.device = "cpu") -> None:
         os.environ.setdefault("ANNY_CACHE_DIR", os.path.expanduser("~/.cache/anny"))
         from phorhum_cli.body.deps import import_anny
 
-        init_warp()
+        cache = os.environ["ANNY_CACHE_DIR"]
+        if not os.path.isdir(cache) or not any(f.endswith(".safetensors") for _, _, fs in os.walk(cache) for f in fs):
+            init_warp()  # the first construction builds Anny's cache and may use Warp: quietly
         anny = import_anny()
         from anny.keypoints import KeypointsRegressor
 
         self.device = torch.device(device)
-        self.model = anny.Anny().to(dtype=torch.float32, device=self.device)
+        # Anny's torch skinning, not its default Warp one: this class skins with its own blend
+        # (_skin) and only reads Anny's rest model and bone transforms, and the Warp skinning's
+        # import and start-up (~0.7 s of Anny's 0.75 s construction, pure-Python builtins
+        # registration) then stay off the body fit's path; the body field imports Warp itself
+        # for its closest-point kernel (field._kernel).
+        self.model = anny.Anny(skinning_method="lbs").to(dtype=torch.float32, device=self.device)
         self.bone_labels: list[str] = list(self.model.bone_labels)
         self.bone_index = {n: i for i, n in enumerate(self.bone_labels)}
         self.faces = self.model.faces.cpu().numpy().astype(np.int64)

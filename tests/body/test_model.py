@@ -14,16 +14,36 @@ def body():
     return get_body("cpu")
 
 
-def test_skinning_matches_anny(body):
-    """Our torch skinning reproduces Anny's own forward (Warp skinning) to 1e-5 m."""
+@pytest.mark.parametrize("anny_skinning", ["lbs", "warp_lbs"])
+def test_skinning_matches_anny(body, anny_skinning):
+    """Our torch skinning reproduces Anny's own forward, with its torch skinning (what the
+    wrapper builds Anny with: no Warp on the fit's path) and with its default Warp skinning, to
+    1e-5 m."""
     rv = {"upperarm01.L": [-0.3, 0.4, 0.1], "lowerarm01.R": [-1.0, 0.0, 0.0], "upperleg01.L": [0.3, 0.0, 0.1],
           "spine03": [0.0, 0.0, 0.3]}
     ph = {"gender": 0.2, "age": 0.7, "muscle": 0.6, "weight": 0.3, "height": 0.8, "proportions": 0.4}
     P = body.pose_matrices(rv)
-    with torch.no_grad():
-        ref = body.model(pose_parameters=P, phenotype_kwargs={k: float(v) for k, v in ph.items()})["vertices"][0]
-        ours = body.forward(body.phenotype_tensor(ph), P, torch.eye(3)[None], torch.zeros(1, 3)).vertices[0]
+    body.model.set_skinning_method(anny_skinning)
+    try:
+        with torch.no_grad():
+            ref = body.model(pose_parameters=P, phenotype_kwargs={k: float(v) for k, v in ph.items()})["vertices"][0]
+            ours = body.forward(body.phenotype_tensor(ph), P, torch.eye(3)[None], torch.zeros(1, 3)).vertices[0]
+    finally:
+        body.model.set_skinning_method("lbs")
     assert float((ref - ours).abs().max()) < 1e-5
+
+
+def test_the_body_is_built_without_warp():
+    """Building the body (and fitting it) does not import Warp: its import is ~0.7 s of pure
+    Python on the fit's path (the body field imports it later, for its kernel)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from phorhum_cli.body.model import get_body; b = get_body('cpu'); "
+            "print(b.model._skinning_method.__module__, 'warp' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-1] == "False"
 
 
 def test_subset_rest_model_matches_the_full_body(body):
