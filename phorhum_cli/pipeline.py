@@ -238,9 +238,10 @@ _PREFETCHED: set[str] = set()
 def prefetch_body_setup(device) -> threading.Thread | None:
     """Start building, in a worker thread, what the body-prior path needs after detection: the
     Anny body, the body field's kernel (``body.field.prepare``) and trimesh's import (mesh
-    clean-up and writing; ~0.6 s). Most of it is native (Warp's start-up, file reads) and
-    overlaps with MediaPipe's detection and the model's set-up on the other core; the main
-    thread's ``get_body`` waits on the same lock instead of building twice. Not a daemon, so a
+    clean-up and writing; ~0.6 s). The body comes first (~0.1 s, no Warp): the main thread's
+    ``get_body`` waits on the same lock instead of building twice and fits it while Warp's
+    import (~0.8 s, mostly Python, so it shares the GIL with the fit) and trimesh's follow here;
+    the photo's detection runs in its own process meanwhile (``body.detection``). Not a daemon, so a
     run that fails early still lets it finish before the interpreter shuts down. Once per
     device and process; returns the thread (None when already started)."""
     key = str(device)

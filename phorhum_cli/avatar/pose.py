@@ -164,7 +164,8 @@ class Kinematics:
         return W.double().cpu().numpy(), T.double().cpu().numpy()
 
     def vertices(self, pose: dict) -> np.ndarray:
-        """Anny's own posed vertices (V, 3) for one pose (its own forward, Warp skinning),
+        """Anny's own posed vertices (V, 3) for one pose (its own forward, with the torch skinning
+        ``AnnyBody`` builds it with; its Warp skinning agrees to 1e-5 m, ``tests/body/test_model.py``),
         Anny body frame: the reference the avatar's skinning is checked against."""
         from ..body.model import PHENOTYPES
 

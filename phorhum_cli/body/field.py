@@ -216,7 +216,7 @@ def body_sdf(body, params, depth_normalise: bool = True) -> BodySDF:
 
 def prepare(device: str | torch.device = "cpu") -> None:
     """Set up once per process what every body-prior reconstruction needs, ahead of time: the
-    Anny body (Warp's start-up and Anny's cached model, ~1 s), its canonical coordinates and
+    Anny body (Anny's cached model, ~0.1 s), its canonical coordinates and Warp's start-up with
     the closest-point kernel's module (Warp loads it at the first launch). Idempotent and safe
     from a worker thread (``pipeline.reconstruct`` runs it beside detection). The body comes
     first and does not need Warp (``AnnyBody``: Anny without its Warp skinning), so the fit can
