@@ -52,7 +52,7 @@ def _kernel_locked():
     if not _K:
         import warp as wp
 
-        from .model import init_warp
+        from ..io.native import init_warp
 
         init_warp()
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..io.native import init_warp
 from .constants import ANNY_TO_CAMERA, KEYPOINTS, PHENOTYPES
 
 log = logging.getLogger(__name__)
@@ -224,26 +225,6 @@ class AnnyBody:
     def keypoints(self, params) -> np.ndarray:
         """Camera-frame keypoints (K, 3) float64 of a BodyParams, in the order of KEYPOINTS."""
         return self.posed(params).keypoints[0].double().cpu().numpy()
-
-
-def init_warp() -> None:
-    """Initialise Warp (Anny's skinning, the body field's closest points) once, quietly.
-
-    Warp prints its banner through Python unless its log level is above INFO
-    (``warp.config.quiet`` no longer does it in Warp 1.20) and a "no CUDA driver" note from C
-    straight to fd 2. Redirecting ``sys.stdout`` instead would be process-wide and swallow the
-    main thread's output when the body is built in the reconstruction's prefetch thread; fd 2
-    is silenced only for the native call (``quiet_native_stderr`` nests across threads).
-    """
-    import warp as wp
-
-    wp.config.quiet = True
-    if wp.config.log_level < wp.LOG_WARNING:
-        wp.config.log_level = wp.LOG_WARNING
-    from ..io.native import quiet_native_stderr
-
-    with quiet_native_stderr():
-        wp.init()
 
 
 def get_body(device: str | torch.device = "cpu") -> AnnyBody:

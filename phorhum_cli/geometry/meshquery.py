@@ -21,8 +21,9 @@ def _kernels() -> dict:
     if not _K:
         import warp as wp
 
-        wp.config.quiet = True
-        wp.init()
+        from ..io.native import init_warp
+
+        init_warp()  # no banner (wp.config.quiet alone no longer keeps it off stdout)
 
         @wp.kernel
         def query(mesh: wp.uint64, pts: wp.array(dtype=wp.vec3), max_dist: float, accuracy: float,

@@ -44,3 +44,21 @@ def quiet_native_stderr() -> Iterator[None]:
                 os.dup2(_state["saved"], _state["fd"])
                 os.close(_state["saved"])
                 _state.update(fd=-1, saved=-1)
+
+
+def init_warp() -> None:
+    """Initialise Warp (the body field's and mesh queries' kernels, Anny's cache building) once, quietly.
+
+    Warp prints its banner through Python unless its log level is above INFO
+    (``warp.config.quiet`` no longer does it in Warp 1.20) and a "no CUDA driver" note from C
+    straight to fd 2. Redirecting ``sys.stdout`` instead would be process-wide and swallow the
+    main thread's output when the body is built in the reconstruction's prefetch thread; fd 2
+    is silenced only for the native call (``quiet_native_stderr`` nests across threads).
+    """
+    import warp as wp
+
+    wp.config.quiet = True
+    if wp.config.log_level < wp.LOG_WARNING:
+        wp.config.log_level = wp.LOG_WARNING
+    with quiet_native_stderr():
+        wp.init()

@@ -56,9 +56,9 @@ class Rig:
 
     def __init__(self) -> None:
         os.environ.setdefault("ANNY_CACHE_DIR", os.path.expanduser("~/.cache/anny"))
-        import warp
+        from phorhum_cli.io.native import init_warp
 
-        warp.config.quiet = True  # anny initialises warp; keep its banner off stdout
+        init_warp()  # anny's Warp skinning (synth poses with it); keep its banner off stdout
         import torch
 
         from phorhum_cli.body.deps import import_anny

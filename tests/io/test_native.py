@@ -43,3 +43,16 @@ def test_overlapping_blocks_silence_until_the_last_one_leaves_and_then_restore(t
     # Each block restoring fd 2 on its own would print B's line (A put the terminal back while
     # B was still inside) and lose every line after it (B put A's /dev/null back).
     assert lines == ["after-both", "end"]
+
+
+def test_warp_starts_without_a_word_for_a_mesh_query():
+    """The mesh queries (IoU, synth) start Warp themselves now that the body is built without it:
+    its banner and CUDA note must stay off stdout and stderr."""
+    code = ("import numpy as np; from phorhum_cli.geometry.meshquery import MeshQuery; "
+            "v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32); "
+            "f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]); "
+            "q = MeshQuery(v, f); print(int(q.inside(np.array([[0.1, 0.1, 0.1], [2, 2, 2]], np.float32)).sum()))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "1"
+    assert "Warp" not in r.stdout + r.stderr
