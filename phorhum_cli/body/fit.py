@@ -181,6 +181,26 @@ class FitConfig:
     """Vertices kept per keypoint of Anny's dense regressor (0.2 mm from the dense one)."""
     sil_vertices: int = 1500
     """Body vertices whose projections the silhouette term checks."""
+    occluded_weight: float = 0.3
+    """Weight of the 2D reprojection of a keypoint the fitted body itself hides (a body vertex
+    projects within ``occlusion_px`` of it and lies ``occlusion_m`` nearer the camera: the far
+    arm or leg of a side view, a wrist behind the back; :func:`hidden_keypoints`), recomputed
+    every 10 iterations from the second half of the pose stage on; 1: off. MediaPipe's 2D
+    landmarks of hidden joints are guesses that it often reports as visible. Chosen a priori and
+    measured on the 60 fit-set people (``benchmarks/fit.py``, as a photo is fitted), then on the
+    held-out set of 60 (seed 4), full weight -> 0.3: PA-MPJPE 37.4 -> 36.5 mm (side views 43.6 ->
+    41.8, front 28.7 -> 29.4, back 37.6 -> 36.1; better in 33, worse in 22 by at most 6.7 mm),
+    side / front 1.52 -> 1.42, Procrustes IoU 0.637 -> 0.638; held out 43.4 -> 42.1 mm (side 46.6
+    -> 44.6, front 29.9 -> 30.6, back 44.2 -> 43.0; better in 31, worse in 17 by at most 9.5 mm),
+    1.56 -> 1.46, IoU 0.607 -> 0.612, facing right in 58 instead of 59 of 60. The heels count as
+    hidden in front and back views too (behind their own foot); sparing the heels and toes from
+    the rule was tried after these runs: 37.0 mm / 1.40 / IoU 0.639 and, held out, 42.9 mm /
+    1.53 / 0.609 (back views 44.7 mm): worse on the held-out set, not kept."""
+    occlusion_px: float = 10.0
+    """Radius (px at 512) of the occlusion test of ``occluded_weight``."""
+    occlusion_m: float = 0.12
+    """How much nearer the camera (m) a body vertex must be to hide a keypoint (more than a limb's
+    own thickness in front of its joint)."""
     converged_px: float = 12.0
     """A fit whose mean visible-keypoint residual (px at 512) stays above this is not converged."""
 
@@ -272,6 +292,20 @@ def hidden_motion_weights(rotation: torch.Tensor, stiffness: float) -> torch.Ten
         m[:, j, 0] = 1.0 + (stiffness - 1.0) * hide_swing
         m[:, j, 1] = 1.0 + (stiffness - 1.0) * hide_abduction
     return m
+
+
+def hidden_keypoints(kps: torch.Tensor, verts: torch.Tensor, radius_px: float = 10.0,
+                     margin_m: float = 0.12) -> torch.Tensor:
+    """Which keypoints the body itself hides from the camera: kps (B, K, 3) and body vertices
+    (B, n, 3), camera frame -> (B, K) bool, True where a vertex projects within ``radius_px``
+    (pixels of a 512 crop) of the keypoint and lies more than ``margin_m`` nearer the camera (a
+    limb's own surface lies a few cm in front of its joint; the torso or the other limb in
+    front of a far arm lies 15-40 cm). ``FitConfig.occluded_weight`` says why."""
+    pk = camera.project(kps) * 256.0  # (B, K, 2) px at 512
+    pv = camera.project(verts) * 256.0  # (B, n, 2)
+    near = ((pk[:, :, None] - pv[:, None]) ** 2).sum(-1) < radius_px ** 2  # (B, K, n)
+    front = verts[:, None, :, 2] < kps[:, :, None, 2] - margin_m
+    return (near & front).any(-1)
 
 
 def _distance_outside(mask: np.ndarray) -> np.ndarray:
@@ -396,6 +430,14 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
     i_lowleg = [FIT_BONES.index("lowerleg01.L"), FIT_BONES.index("lowerleg01.R")]
     wpose[i_lowarm, 1:] *= cfg.elbow_offaxis
 
+    occ_w = [torch.ones_like(vis)]  # (B, K): the weight of keypoints the body hides (occluded_weight)
+
+    def update_occlusion() -> None:
+        with torch.no_grad():
+            kps, sv = run(trans)
+            hidden = hidden_keypoints(kps, sv, cfg.occlusion_px, cfg.occlusion_m)
+            occ_w[0] = torch.where(hidden, torch.full_like(vis, cfg.occluded_weight), torch.ones_like(vis))
+
     def energies(stage: int) -> dict[str, torch.Tensor]:
         kps, sv = run(trans)
         proj = camera.project(kps)  # (B, K, 2)
@@ -405,7 +447,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             sel[:, [_K[k] for k in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]] = 1.0
             wv = vis * sel
         else:
-            wv = vis
+            wv = vis * occ_w[0]
         rho = cfg.sigma_px ** 2 * (torch.sqrt(1.0 + (r / cfg.sigma_px) ** 2) - 1.0)  # pseudo-Huber, px^2
         e = {"kp2d": cfg.w_kp2d * (wv * rho).sum(1) / wv.sum(1).clamp(min=1e-6) / 100.0}
         if has_world and stage > 0:
@@ -484,11 +526,14 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             keep = slice(chosen, chosen + 1)
             B = 1
             uv, vis, world, w3, R0, fixed_age = (x[keep] for x in (uv, vis, world, w3, R0, fixed_age))
+            occ_w[0] = occ_w[0][keep]
             phen_logit, bones, rot_delta, trans = (x.detach()[keep].clone().requires_grad_(True)
                                                    for x in (phen_logit, bones, rot_delta, trans))
             ps = [rot_delta, trans, bones, phen_logit]
         opt = Adam(ps, lr=cfg.lr if si else 2 * cfg.lr)
-        for _ in range(n):
+        for it in range(n):
+            if cfg.occluded_weight != 1.0 and si > 0 and (si == 2 or it >= n // 2) and (it - n // 2 * (si == 1)) % 10 == 0:
+                update_occlusion()
             opt.zero_grad()
             e = energies(si)
             sum(e.values()).sum().backward()

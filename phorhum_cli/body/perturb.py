@@ -18,16 +18,16 @@ from .fit import FIT_BONES
 from .params import BodyParams
 
 BONE_BIAS: dict[str, tuple[float, float, float]] = {
-    "spine03": (-0.018, -0.004, -0.007), "spine01": (-0.017, -0.004, 0.002),
-    "neck01": (0.000, -0.002, 0.006), "head": (-0.019, -0.007, -0.002),
-    "upperarm01.L": (0.036, 0.018, 0.004), "upperarm01.R": (0.032, 0.002, 0.005),
-    "lowerarm01.L": (0.075, -0.014, -0.030), "lowerarm01.R": (0.094, 0.004, 0.022),
-    "upperleg01.L": (-0.008, 0.046, 0.044), "upperleg01.R": (-0.016, -0.043, -0.046),
-    "lowerleg01.L": (0.011, -0.044, 0.052), "lowerleg01.R": (0.005, 0.043, -0.051),
-    "foot.L": (-0.006, 0.000, 0.030), "foot.R": (0.005, 0.005, -0.030)}
+    "spine03": (-0.018, -0.005, -0.007), "spine01": (-0.014, -0.005, 0.002),
+    "neck01": (0.000, -0.001, 0.009), "head": (-0.027, -0.011, 0.001),
+    "upperarm01.L": (0.040, 0.017, 0.008), "upperarm01.R": (0.030, 0.001, 0.009),
+    "lowerarm01.L": (0.071, -0.016, -0.029), "lowerarm01.R": (0.095, 0.009, 0.017),
+    "upperleg01.L": (-0.007, 0.043, 0.041), "upperleg01.R": (-0.015, -0.044, -0.041),
+    "lowerleg01.L": (0.011, -0.043, 0.050), "lowerleg01.R": (0.004, 0.046, -0.039),
+    "foot.L": (-0.011, 0.000, 0.030), "foot.R": (0.003, 0.006, -0.022)}
 """Radians, per axis, of the fitter's mean rotation-vector error (fit minus truth) per fitted
-bone on the 60 generated fit-set people (``eval/fit/results.json``, fitter of 2026-12-21,
-twentieth session: fitted as a photo's full-height person is, with the detector's segmentation as
+bone on the 60 generated fit-set people (``eval/fit/results.json``, fitter of 2026-12-22,
+twenty-first session: keypoints the body hides down-weighted (``FitConfig.occluded_weight``); twentieth: fitted as a photo's full-height person is, with the detector's segmentation as
 the silhouette, and in a dark scene the brightened crop's landmarks taken whole where they see the
 legs better; nineteenth: a dark person's landmarks completed from the brightened crop; seventeenth:
 the landmark model's matte refined; sixteenth: world-landmark
@@ -36,13 +36,13 @@ the 2026-12-20 tables, whose upper arms erred 0.17-0.18 rad per axis against 0.1
 the elbows come out ~0.1 rad less bent than the truth about their hinge (x) axis."""
 
 BONE_SIGMA: dict[str, tuple[float, float, float]] = {
-    "spine03": (0.040, 0.031, 0.138), "spine01": (0.027, 0.033, 0.027),
-    "neck01": (0.052, 0.044, 0.112), "head": (0.123, 0.087, 0.102),
-    "upperarm01.L": (0.153, 0.119, 0.103), "upperarm01.R": (0.137, 0.112, 0.105),
-    "lowerarm01.L": (0.250, 0.036, 0.057), "lowerarm01.R": (0.309, 0.042, 0.051),
-    "upperleg01.L": (0.079, 0.055, 0.077), "upperleg01.R": (0.063, 0.050, 0.069),
-    "lowerleg01.L": (0.073, 0.059, 0.091), "lowerleg01.R": (0.055, 0.053, 0.068),
-    "foot.L": (0.091, 0.022, 0.047), "foot.R": (0.090, 0.025, 0.039)}
+    "spine03": (0.040, 0.032, 0.140), "spine01": (0.027, 0.031, 0.026),
+    "neck01": (0.048, 0.040, 0.114), "head": (0.115, 0.074, 0.105),
+    "upperarm01.L": (0.147, 0.115, 0.105), "upperarm01.R": (0.134, 0.106, 0.101),
+    "lowerarm01.L": (0.256, 0.038, 0.057), "lowerarm01.R": (0.318, 0.042, 0.055),
+    "upperleg01.L": (0.077, 0.055, 0.069), "upperleg01.R": (0.062, 0.051, 0.065),
+    "lowerleg01.L": (0.073, 0.060, 0.084), "lowerleg01.R": (0.060, 0.053, 0.065),
+    "foot.L": (0.083, 0.022, 0.046), "foot.R": (0.087, 0.024, 0.037)}
 """Radians, per axis, of the Gaussian added to each bone's rotation vector: the per-axis
 standard deviation of the fitter's error on the same people. Per axis, because the fitter's
 errors are: a lower arm errs about its hinge (0.24-0.33 rad) and barely off it (0.04-0.06, its
@@ -51,7 +51,7 @@ spread per bone (the mean over the axes, measured with an older fitter: arms 0.1
 used; ``tests/body/test_perturb.py`` checks these tables against ``eval/fit/results.json``."""
 
 PHENOTYPE_ERR: dict[str, tuple[float, float]] = {
-    "gender": (0.049, 0.370), "muscle": (0.023, 0.174), "weight": (0.093, 0.175), "proportions": (-0.042, 0.163)}
+    "gender": (0.047, 0.373), "muscle": (0.024, 0.175), "weight": (0.092, 0.175), "proportions": (-0.049, 0.161)}
 """(mean, standard deviation) of the fitter's phenotype error on the same people, added to the
 true values (then clipped to [0, 1]); gender is barely determined by landmarks and a mask."""
 

@@ -241,7 +241,9 @@ def test_outside_photo_map_marks_the_padding():
 def test_an_underexposed_photo_fits_like_the_photo(body):
     """pifu_ryota at 5 % of its exposure (MediaPipe alone finds nobody in it): detected on its
     brightened copy, the fit converges with its keypoints within a few pixels of the photo's fit
-    (measured: 2.4 px on average, 5.3 at most, of the 512² crop)."""
+    (measured: 2.4 px on average, 5.3 at most, of the 512² crop, 3.5 / 8.4 with the twentieth
+    session's fitter, 4.0 / 10.0 since the hidden keypoints are down-weighted: the largest is
+    the right heel, which both fits take as hidden behind its foot and so hold less firmly)."""
     from pathlib import Path
 
     import torch
@@ -260,4 +262,45 @@ def test_an_underexposed_photo_fits_like_the_photo(body):
         return (camera.project(k)[0].numpy() + 1.0) * 256.0
 
     d = np.linalg.norm(px(a) - px(b), axis=1)
-    assert d.mean() < 4.0 and d.max() < 9.0, (d.mean(), d.max())
+    assert d.mean() < 4.5 and d.max() < 12.0, (d.mean(), d.max())
+
+
+def test_the_far_arm_of_a_side_view_is_hidden(body):
+    """hidden_keypoints: seen from the side, the far wrist and elbow lie behind the body, the
+    near ones do not (Anny's rest A-pose)."""
+    import torch
+
+    from phorhum_cli.body.fit import hidden_keypoints
+
+    true = BodyParams(PHEN, {}, _yaw(math.pi / 2), np.array([0.0, 0.1, 2.8]))
+    assert view_class(true.rotation, true.translation) == "side"
+    k = torch.tensor(body.keypoints(true), dtype=torch.float32)[None]
+    v = torch.tensor(body.mesh(true), dtype=torch.float32)[None]
+    hidden = hidden_keypoints(k, v)[0].numpy()
+    i = KEYPOINTS.index
+    far, near = sorted(("left", "right"), key=lambda s: -float(k[0, i(f"{s}_wrist"), 2]))
+    assert hidden[i(f"{far}_wrist")] and hidden[i(f"{far}_elbow")]
+    assert not hidden[i(f"{near}_wrist")] and not hidden[i(f"{near}_elbow")]
+    assert not hidden[i("nose")]
+
+
+def test_a_wrong_hidden_wrist_pulls_the_arm_less(body):
+    """A side view whose far wrist landmark is 40 px off (MediaPipe's guess at a joint it cannot
+    see, reported as visible): with the hidden keypoints down-weighted (the default) the fitted
+    far wrist lies nearer its true place than with every keypoint at full weight."""
+    true = BodyParams(PHEN, {}, _yaw(math.pi / 2 - 0.2), np.array([0.0, 0.1, 2.8]))
+    lm = _landmarks(body, true)
+    k = body.keypoints(true)
+    i = KEYPOINTS.index
+    far = max(("left", "right"), key=lambda s: float(k[i(f"{s}_wrist"), 2]))
+    ndc = lm.ndc.copy()
+    ndc[i(f"{far}_wrist")] += np.array([40.0, -25.0]) / 256.0
+    import dataclasses
+
+    lm = dataclasses.replace(lm, ndc=ndc)
+    err = {}
+    for w in (1.0, FitConfig.occluded_weight):
+        res = fit_body(body, lm, None, FitConfig(occluded_weight=w))
+        err[w] = float(np.linalg.norm(body.keypoints(res.params)[i(f"{far}_wrist")] - k[i(f"{far}_wrist")]))
+    assert FitConfig.occluded_weight < 1.0
+    assert err[FitConfig.occluded_weight] < 0.8 * err[1.0]
