@@ -20,6 +20,8 @@ silhouette better wins, which also decides whether the person faces the camera.
 """
 from __future__ import annotations
 
+import contextlib
+
 import logging
 import math
 import time
@@ -294,6 +296,23 @@ def hidden_motion_weights(rotation: torch.Tensor, stiffness: float) -> torch.Ten
     return m
 
 
+@contextlib.contextmanager
+def _full_weight(occ_w: list | None):
+    """Every keypoint at full weight while the block runs (``occ_w``: the fit's one-item list of
+    the hidden keypoints' weights; None: leave it). The label hypotheses compete on the same
+    energy: each one's own hidden keypoints would let a wrong one hide its worst landmarks (a
+    back view was turned to face the camera)."""
+    if occ_w is None:
+        yield
+        return
+    saved = occ_w[0]
+    occ_w[0] = torch.ones_like(saved)
+    try:
+        yield
+    finally:
+        occ_w[0] = saved
+
+
 def hidden_keypoints(kps: torch.Tensor, verts: torch.Tensor, radius_px: float = 10.0,
                      margin_m: float = 0.12) -> torch.Tensor:
     """Which keypoints the body itself hides from the camera: kps (B, K, 3) and body vertices
@@ -518,7 +537,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             # fit the landmarks and the mask explain better goes on alone (the silhouette stage
             # refines, it does not turn a body around; on benchmarks/fit.py's every-3rd set the
             # facing was right as often as when both ran to the end, in 60 % of the stage's time).
-            with torch.no_grad():
+            with torch.no_grad(), _full_weight(occ_w):
                 e = energies(2)
                 tot = sum(e.values())  # (B,)
             chosen = int(torch.argmin(tot))
@@ -543,7 +562,7 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
                 progress("fit", done, total_steps)
 
     # --- pick the hypothesis ---------------------------------------------------------------
-    with torch.no_grad():
+    with torch.no_grad(), _full_weight(occ_w if B > 1 else None):
         e = energies(2 if dist is not None else 1)
         tot = sum(e.values())  # (B,)
         kps, _ = run(trans)
