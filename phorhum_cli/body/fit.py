@@ -193,8 +193,9 @@ class FitConfig:
     held-out set of 60 (seed 4), full weight -> 0.3: PA-MPJPE 37.4 -> 36.5 mm (side views 43.6 ->
     41.8, front 28.7 -> 29.4, back 37.6 -> 36.1; better in 33, worse in 22 by at most 6.7 mm),
     side / front 1.52 -> 1.42, Procrustes IoU 0.637 -> 0.638; held out 43.4 -> 42.1 mm (side 46.6
-    -> 44.6, front 29.9 -> 30.6, back 44.2 -> 43.0; better in 31, worse in 17 by at most 9.5 mm),
-    1.56 -> 1.46, IoU 0.607 -> 0.612, facing right in 58 instead of 59 of 60. The heels count as
+    -> 44.6, front 29.9 -> 30.6, back 44.2 -> 43.2; better in 31, worse in 17 by at most 9.5 mm),
+    1.56 -> 1.46, IoU 0.607 -> 0.615, facing right in 59 of 60 as before (the label hypotheses
+    are compared at full weight, :func:`_full_weight`). The heels count as
     hidden in front and back views too (behind their own foot); sparing the heels and toes from
     the rule was tried after these runs: 37.0 mm / 1.40 / IoU 0.639 and, held out, 42.9 mm /
     1.53 / 0.609 (back views 44.7 mm): worse on the held-out set, not kept."""
