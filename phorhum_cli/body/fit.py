@@ -552,7 +552,8 @@ def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg:
             ps = [rot_delta, trans, bones, phen_logit]
         opt = Adam(ps, lr=cfg.lr if si else 2 * cfg.lr)
         for it in range(n):
-            if cfg.occluded_weight != 1.0 and si > 0 and (si == 2 or it >= n // 2) and (it - n // 2 * (si == 1)) % 10 == 0:
+            start = n // 2 if si == 1 else 0  # the hidden keypoints: every 10 iterations from here on
+            if cfg.occluded_weight != 1.0 and si > 0 and it >= start and (it - start) % 10 == 0:
                 update_occlusion()
             opt.zero_grad()
             e = energies(si)
