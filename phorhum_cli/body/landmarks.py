@@ -223,7 +223,7 @@ def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = Fal
     keypoints to fit a body.
     """
     from ..detect.exposure import brightened, person_luminance
-    from ..detect.people import _mp
+    from ..detect.people import _mp, pose_graph
     from ..io.native import quiet_native_stderr
 
     S = int(crop_rgb.shape[0])
@@ -239,9 +239,7 @@ def detect_landmarks(crop_rgb: np.ndarray, name: str = "image", flip: bool = Fal
         seg = None if res.segmentation_mask is None else np.asarray(res.segmentation_mask, np.float32)
         return found, seg
 
-    with quiet_native_stderr(), mp.solutions.pose.Pose(
-            static_image_mode=True, enable_segmentation=True, model_complexity=1,
-            min_detection_confidence=0.5) as pose:
+    with quiet_native_stderr(), pose_graph(mp) as pose:
         found, mask = run(pose, crop_rgb)
         lit = None
         if brighten_below > 0.0:

@@ -9,6 +9,8 @@ OpenCV's HOG pedestrian detector is the fallback when MediaPipe cannot be import
 from __future__ import annotations
 
 import logging
+import threading
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -105,6 +107,30 @@ def _defer_pyplot() -> None:
     root.__spec__ = spec
     plt.__spec__ = importlib.machinery.ModuleSpec(name, None)  # read by the import statement
     sys.modules[pkg], sys.modules[name] = root, plt
+
+
+_POSE_LOCK = threading.Lock()
+_POSE: list = []
+"""The process's one MediaPipe Pose graph (see :func:`pose_graph`), once built."""
+
+
+@contextmanager
+def pose_graph(mp):
+    """The process's MediaPipe Pose (static images, segmentation on, ``model_complexity=1``),
+    held under a lock for the ``with`` block; built on first use and kept for the process.
+
+    Why one: detection and the body fit's landmarks ran the same graph settings in two ``Pose``
+    objects, and a graph's first ``process`` call builds it (TFLite's XNNPACK delegate packs and
+    copies the weights of the detector and the landmark model): 0.12-0.2 s of CPU time and
+    15-34k page faults each, the largest share of the detection process's system time
+    (``body.detection``). With ``static_image_mode`` every call is independent of the one before
+    (no tracking, no segmentation smoothing), so the results are the same
+    (``tests/detect/test_people.py`` compares them with fresh graphs')."""
+    with _POSE_LOCK:
+        if not _POSE:
+            _POSE.append(mp.solutions.pose.Pose(static_image_mode=True, enable_segmentation=True,
+                                                model_complexity=1, min_detection_confidence=0.5))
+        yield _POSE[0]
 
 
 def _box_of(mask: np.ndarray) -> tuple[float, float, float, float] | None:
@@ -281,8 +307,7 @@ def _detect_reduced(mp, image_rgb: np.ndarray) -> list[Person]:
 
 def _detect_mp(mp, image_rgb: np.ndarray, multi: bool) -> list[Person]:
     H, W = image_rgb.shape[:2]
-    with mp.solutions.pose.Pose(static_image_mode=True, enable_segmentation=True,
-                                model_complexity=1, min_detection_confidence=0.5) as pose:
+    with pose_graph(mp) as pose:
         if not multi:
             lm, mask = _pose(image_rgb, pose)
             lm, mask = _pose_brightened(image_rgb, pose, lm, mask)
