@@ -92,6 +92,13 @@ class ModelConfig:
     body_carve: float = 0.0
     """Prior ``body``: bound (m) of how far f may carve *into* the fitted body (f > 0);
     0: the same bound as ``body_residual``. See :func:`phorhum_cli.model.fields.bound_residual`."""
+    body_residual_arms: float = 0.0
+    """Prior ``body``: the growth bound (m) where the nearest body point is on an arm
+    (:func:`phorhum_cli.model.fields.arm_weight` of its rest-pose coordinates), blended into
+    ``body_residual`` elsewhere; 0: ``body_residual`` everywhere. Sleeves lie within a few cm of
+    the arm, while a skirt's hem may stand 20 cm off the legs: one bound for both let the
+    network grow the forearms of a photo into deep slabs that the photo's silhouette cannot
+    remove (they stand out toward and away from the camera)."""
     input_matte: bool = True
     """The network sees the person on a white background: training replaces the render's
     background using its mask, and ``reconstruct`` mattes the photo with the detector's
@@ -107,6 +114,10 @@ class ModelConfig:
         _check(self.illum_dim > 0 and self.feature_dim > 0, "illum_dim and feature_dim must be > 0")
         _check(self.body_residual > 0 and 0 <= self.body_carve <= self.body_residual,
                f"body_carve {self.body_carve} must lie in [0, body_residual = {self.body_residual}]")
+        _check(0 <= self.body_residual_arms <= self.body_residual,
+               f"body_residual_arms {self.body_residual_arms} must lie in [0, body_residual = {self.body_residual}]")
+        _check(self.body_residual_arms == 0 or self.body_carve <= self.body_residual_arms,
+               f"body_carve {self.body_carve} must not exceed body_residual_arms {self.body_residual_arms}")
         _check(self.prior in PRIORS, f"prior {self.prior!r} is not one of {', '.join(PRIORS)}")
         _check(self.feature_interp in FEATURE_INTERPS,
                f"feature_interp {self.feature_interp!r} is not one of {', '.join(FEATURE_INTERPS)}")

@@ -60,13 +60,38 @@ def body_inputs(body: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
     return torch.cat([10.0 * body[:, :1], body[:, 1:4], positional_encoding(body[:, 4:7], cfg.body_pe_freqs)], dim=-1)
 
 
-def bound_residual(res: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
+ARM_X = (0.17, 0.23)
+"""|x| (m, rest pose) over which :func:`arm_weight` rises from 0 to 1: on Anny's centred A-pose
+mean body no vertex that Anny's arm bones (clavicle to lower arm) do not carry lies beyond
+|x| = 0.165 above the hips, and every arm vertex but the shoulder's lies beyond 0.18."""
+ARM_Z = (-0.05, 0.05)
+"""Rest-pose height (m) over which :func:`arm_weight` rises: the hands hang down to z = 0.05,
+the hips and legs, as wide as 0.22 at the feet, lie below it."""
+
+
+def arm_weight(rest: torch.Tensor) -> torch.Tensor:
+    """Rest-pose coordinates (N, 3) of body points (Anny's A-pose frame, centred: x the person's
+    left, z up; ``body.field``) -> (N,) in [0, 1]: 1 on the arms and hands, 0 on the torso,
+    head and legs, smooth in between."""
+    def ramp(v: torch.Tensor, lo: float, hi: float) -> torch.Tensor:
+        t = ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
+        return t * t * (3.0 - 2.0 * t)
+
+    return ramp(rest[:, 0].abs(), *ARM_X) * ramp(rest[:, 2], *ARM_Z)
+
+
+def bound_residual(res: torch.Tensor, cfg: ModelConfig, rest: torch.Tensor | None = None) -> torch.Tensor:
     """f's raw SDF residual (N,) -> bounded (N,): r tanh(f / r) with r = ``body_residual`` where
     f grows the body (f < 0: clothing, hair), c tanh(f / c) with c = ``body_carve`` where it
     carves into it (f > 0). Both have slope 1 at 0, so the bound is C1 and changes nothing for
-    small residuals; with c < r the network cannot remove more than c of the fitted body."""
+    small residuals; with c < r the network cannot remove more than c of the fitted body.
+    With ``body_residual_arms`` and the nearest body points' rest-pose coordinates ``rest``
+    (N, 3), r falls to that bound on the arms (:func:`arm_weight`), per point."""
     r = cfg.body_residual
     c = cfg.carve_bound
+    if cfg.body_residual_arms and rest is not None:
+        r = r + arm_weight(rest) * (cfg.body_residual_arms - r)  # (N,)
+        return torch.where(res > 0, c * torch.tanh(res / c), r * torch.tanh(res / r))
     if c == r:
         return r * torch.tanh(res / r)
     return torch.where(res > 0, c * torch.tanh(res / c), r * torch.tanh(res / r))
@@ -132,7 +157,7 @@ class ImplicitField(nn.Module):
         res = o[:, 0]
         if self.cfg.prior == "body":
             prior = body[:, 0]  # signed distance to the fitted body (m)
-            res = bound_residual(res, self.cfg)
+            res = bound_residual(res, self.cfg, body[:, 4:7])
         else:
             q = (x_metric - center) / self.axes
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
@@ -187,7 +212,7 @@ class ImplicitField(nn.Module):
         res = o[:, 0]
         if self.cfg.prior == "body":
             prior = body[s:e, 0]
-            res = bound_residual(res, self.cfg)
+            res = bound_residual(res, self.cfg, body[s:e, 4:7])
         else:
             q = (x_metric[s:e] - center) / self.axes
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()

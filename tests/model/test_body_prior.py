@@ -113,3 +113,51 @@ def test_carve_bound_limits_only_carving():
     assert float((b[small] - f[small]).abs().max()) < 1e-6  # ~identity near 0: f^3 / (3 c^2) = 3.7e-7 m at 1 mm
     g = torch.diff(b) / torch.diff(f)
     assert float(g.max()) <= 1.0 + 1e-6 and float((g[999] - g[1000]).abs()) < 1e-3  # no kink at 0
+
+
+def test_arm_bound_caps_growth_on_the_arms_only():
+    """body_residual_arms: growth saturates at that bound where the nearest body point is on an
+    arm (rest-pose |x| beyond the shoulders, above the hips), keeps body_residual on the torso
+    and legs, and leaves carving and small residuals as they were."""
+    from phorhum_cli.model.fields import arm_weight, bound_residual
+
+    rest = torch.tensor([[0.45, 0.0, 0.10],    # hand (A-pose: hanging beside the hips, above z = 0.05)
+                         [-0.30, 0.02, 0.35],  # right upper arm
+                         [0.08, 0.10, 0.20],   # chest
+                         [0.20, 0.0, -0.60],   # outer shin (as wide as an arm's |x|, but below the hips)
+                         [0.0, 0.0, 0.70]],    # head
+                        dtype=torch.float64)
+    assert arm_weight(rest).tolist() == [1.0, 1.0, 0.0, 0.0, 0.0]
+    cfg = dataclasses.replace(ModelConfig.small_body(), body_carve=0.025, body_residual_arms=0.08)
+    big = torch.full((5,), -1.0, dtype=torch.float64)  # f asks for 1 m of growth everywhere
+    grown = bound_residual(big, cfg, rest)
+    assert torch.allclose(grown[:2], torch.full((2,), -0.08 * np.tanh(1 / 0.08), dtype=torch.float64))
+    assert torch.allclose(grown[2:], torch.full((3,), -0.2 * np.tanh(1 / 0.2), dtype=torch.float64))
+    carve = bound_residual(-big, cfg, rest)
+    assert torch.allclose(carve, torch.full((5,), 0.025 * np.tanh(1 / 0.025), dtype=torch.float64))
+    small = torch.full((5,), -1e-3, dtype=torch.float64)
+    assert float((bound_residual(small, cfg, rest) - small).abs().max()) < 1e-6
+    # without rest-pose coordinates, or with the default 0, the bound is body_residual's
+    assert torch.equal(bound_residual(big, cfg), bound_residual(big, dataclasses.replace(cfg, body_residual_arms=0.0), rest))
+    with pytest.raises(ConfigError, match="body_residual_arms"):
+        dataclasses.replace(cfg, body_residual_arms=0.3)
+
+
+def test_arm_weight_separates_annys_arms_from_its_body():
+    """On Anny's rest-pose mean body (the frame of the body features' rest coordinates), the
+    vertices its arm bones carry get arm weight 1 and the rest 0, but for a band at the shoulder."""
+    from phorhum_cli.body.field import canonical_coordinates
+    from phorhum_cli.body.model import get_body
+    from phorhum_cli.model.fields import arm_weight
+
+    body = get_body("cpu")
+    rest = torch.as_tensor(canonical_coordinates(body), dtype=torch.float64)
+    arm_bones = [i for i, name in enumerate(body.bone_labels)
+                 if any(k in name for k in ("upperarm", "lowerarm", "wrist", "finger", "metacarpal", "hand"))]
+    weights = torch.as_tensor(np.asarray(body.lbs_dense), dtype=torch.float64)
+    on_arm = weights[:, arm_bones].sum(1).numpy() > 0.5
+    w = arm_weight(rest).numpy()
+    below_elbow = on_arm & (rest[:, 2].numpy() < 0.3)  # forearms and hands
+    assert float(w[below_elbow].min()) > 0.99
+    assert float(np.median(w[on_arm])) == 1.0
+    assert float(w[~on_arm].max()) < 0.5 and float((w[~on_arm] > 0).mean()) < 0.05
