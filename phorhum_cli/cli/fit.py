@@ -88,6 +88,7 @@ def fit_dataset(
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Refit examples that already have a fit."),
     mattes: bool = typer.Option(False, "--mattes", help="Also store MediaPipe's matte of each picture (ex-*.matte.png), for training on detector mattes (`--set detector_matte_share=0.5`)."),
+    threads: int = typer.Option(0, "--threads", min=0, help="CPU threads of torch in this process (0 = torch's default). Give 1 when several jobs share the cores (--stride/--offset): two jobs with torch's default ran 9x slower than with 1 each on 2 cores."),
 ) -> None:
     """Fit the body to a generated dataset's own pictures, as `reconstruct` fits a photo.
 
@@ -105,6 +106,10 @@ def fit_dataset(
     from .common import console, progress_callback
 
     logging.getLogger("absl").setLevel(logging.ERROR)
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
     body = get_body(resolve_device(device))
     with progress_callback() as cb:
         counts = run_fits(body, data, stride=stride, offset=offset, limit=limit, overwrite=overwrite, progress=cb,

@@ -110,7 +110,15 @@ def test_fit_dataset_records_pictures_without_a_person(sphere_data, tmp_path, mo
             return exc.code
         return 0
 
-    assert run(d, "--stride", "2") == 0
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        assert run(d, "--stride", "2", "--threads", "1") == 0  # --threads reaches torch (one core per job)
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
     assert "2 already fitted" in " ".join(capsys.readouterr().err.split())  # rich wraps its lines
     assert run(tmp_path) == 2
     assert "no dataset.json" in capsys.readouterr().err
