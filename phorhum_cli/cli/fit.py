@@ -88,7 +88,7 @@ def fit_dataset(
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Refit examples that already have a fit."),
     mattes: bool = typer.Option(False, "--mattes", help="Also store MediaPipe's matte of each picture (ex-*.matte.png), for training on detector mattes (`--set detector_matte_share=0.5`)."),
-    threads: int = typer.Option(0, "--threads", min=0, help="CPU threads of torch in this process (0 = torch's default). Give 1 when several jobs share the cores (--stride/--offset): two jobs with torch's default ran 9x slower than with 1 each on 2 cores."),
+    threads: int = typer.Option(0, "--threads", min=0, help="CPU threads of torch in this process (0 = torch's default). Give 1 when several jobs share the cores (--stride/--offset): on 2 cores two jobs with torch's default ran 6-9x slower than with 1 each."),
 ) -> None:
     """Fit the body to a generated dataset's own pictures, as `reconstruct` fits a photo.
 
