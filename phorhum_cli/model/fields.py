@@ -91,8 +91,7 @@ def bound_residual(res: torch.Tensor, cfg: ModelConfig, rest: torch.Tensor | Non
     c = cfg.carve_bound
     if cfg.body_residual_arms and rest is not None:
         r = r + arm_weight(rest) * (cfg.body_residual_arms - r)  # (N,)
-        return torch.where(res > 0, c * torch.tanh(res / c), r * torch.tanh(res / r))
-    if c == r:
+    elif c == r:
         return r * torch.tanh(res / r)
     return torch.where(res > 0, c * torch.tanh(res / c), r * torch.tanh(res / r))
 
