@@ -348,9 +348,34 @@ def _hypothesis_rows(e: dict[str, torch.Tensor], tot: torch.Tensor) -> list[dict
              **{k: round(float(v[i]), 5) for k, v in e.items()}} for i in range(len(tot))]
 
 
+@contextlib.contextmanager
+def _cpu_threads(device: torch.device, n: int):
+    """torch's intra-op threads at most ``n`` while the block runs on the CPU, restored after.
+
+    Why: the fit's tensors are small (a few thousand vertices, 14 bones), so a second thread
+    only adds synchronisation. On the 2-core machine the example photo's fit took 1.03-1.16 s
+    with one thread against 1.35-1.58 s with two, with bit for bit the same body, and the other
+    core is left to what runs beside it (``pipeline.prefetch_body_setup``'s imports)."""
+    before = torch.get_num_threads()
+    if device.type != "cpu" or before <= n:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None = None, cfg: FitConfig = FitConfig(),
              progress=None) -> FitResult:
-    """Fit Anny to landmarks (and optionally a (S, S) person mask of the same crop)."""
+    """Fit Anny to landmarks (and optionally a (S, S) person mask of the same crop), on one of
+    torch's threads (:func:`_cpu_threads`)."""
+    with _cpu_threads(torch.device(body.device), 1):
+        return _fit_body(body, lm, mask, cfg, progress)
+
+
+def _fit_body(body: AnnyBody, lm: Landmarks, mask: np.ndarray | None, cfg: FitConfig, progress) -> FitResult:
     t_start = time.perf_counter()
     hyps = [lm, lm.swapped()] if cfg.hypotheses else [lm]
     B = len(hyps)

@@ -304,3 +304,29 @@ def test_a_wrong_hidden_wrist_pulls_the_arm_less(body):
         err[w] = float(np.linalg.norm(body.keypoints(res.params)[i(f"{far}_wrist")] - k[i(f"{far}_wrist")]))
     assert FitConfig.occluded_weight < 1.0
     assert err[FitConfig.occluded_weight] < 0.8 * err[1.0]
+
+
+def test_the_fit_runs_on_one_thread_and_restores_torchs(body, monkeypatch):
+    """fit_body runs on one of torch's threads (small tensors: a second one only synchronises)
+    and gives torch its thread count back; the body is the same bit for bit as with two."""
+    import torch
+
+    import phorhum_cli.body.fit as fit_mod
+
+    true = BodyParams(PHEN, POSE, _yaw(0.3), np.array([0.05, 0.1, 2.8]))
+    lm = _landmarks(body, true)
+    cfg = FitConfig(steps=(3, 6, 0))
+    seen = []
+    real_run = fit_mod._fit_body
+    monkeypatch.setattr(fit_mod, "_fit_body", lambda *a: (seen.append(torch.get_num_threads()), real_run(*a))[1])
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        one = fit_body(body, lm, None, cfg)
+        assert seen == [1] and torch.get_num_threads() == 2
+        two = real_run(body, lm, None, cfg, None)  # the same fit on torch's two threads
+    finally:
+        torch.set_num_threads(before)
+    assert one.params.bone_rotvecs == two.params.bone_rotvecs
+    assert np.array_equal(one.params.translation, two.params.translation)
+    assert np.array_equal(one.params.rotation, two.params.rotation)
