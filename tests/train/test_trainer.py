@@ -131,3 +131,19 @@ def test_train_only_freezes_everything_else(sphere_data, tmp_path):
     assert np.mean([r["s"] for r in rows[-5:]]) < np.mean([r["s"] for r in rows[:5]]) / 3
     with pytest.raises(ConfigError, match="matches no parameter"):
         train(sphere_data, tmp_path / "none", ModelConfig.tiny(), cfg.replace(train_only="nothing.here"))
+
+
+def test_init_may_change_the_bounds_and_names_what_else_differs(sphere_data, tmp_path):
+    """--init with another growth bound (the arms' one included) continues the weights; another
+    architecture is refused with the fields that differ named."""
+    import dataclasses
+
+    cfg = TrainConfig.tiny().replace(steps=2, checkpoint_every=2)
+    train(sphere_data, tmp_path / "a", ModelConfig.tiny(), cfg)
+    init = tmp_path / "a" / "last.safetensors"
+    bounded = dataclasses.replace(ModelConfig.tiny(), body_residual_arms=0.1)
+    train(sphere_data, tmp_path / "b", bounded, cfg, init=init)
+    assert load_model(tmp_path / "b" / "last.safetensors").cfg.body_residual_arms == 0.1
+    wider = dataclasses.replace(ModelConfig.tiny(), mlp_width=ModelConfig.tiny().mlp_width * 2)
+    with pytest.raises(ConfigError, match="differs in mlp_width"):
+        train(sphere_data, tmp_path / "c", wider, cfg, init=init)
