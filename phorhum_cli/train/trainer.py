@@ -144,14 +144,10 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
             from ..model.phorhum import grow_from
 
             # The prior and its bounds may change (same tensors or grown ones), nothing else.
-            same_but_prior = dataclasses.replace(model.cfg, name=model_cfg.name, prior=model_cfg.prior,
-                                                 body_pe_freqs=model_cfg.body_pe_freqs,
-                                                 body_residual=model_cfg.body_residual,
-                                                 body_carve=model_cfg.body_carve,
-                                                 body_residual_arms=model_cfg.body_residual_arms) == model_cfg
-            if not same_but_prior:
-                differ = [f.name for f in dataclasses.fields(model_cfg)
-                          if f.name != "name" and getattr(model.cfg, f.name) != getattr(model_cfg, f.name)]
+            may_change = ("name", "prior", "body_pe_freqs", "body_residual", "body_carve", "body_residual_arms")
+            differ = [f.name for f in dataclasses.fields(model_cfg)
+                      if f.name not in may_change and getattr(model.cfg, f.name) != getattr(model_cfg, f.name)]
+            if differ:
                 raise ConfigError(f"--init {init} has model preset {model.cfg.name!r}, the run uses "
                                   f"{model_cfg.name!r} and differs in {', '.join(differ)}; only the prior and "
                                   "its bounds may change: pass a matching --config and drop the other --model-set")
