@@ -116,6 +116,14 @@ class TrainConfig:
     """Patch ray tracing losses (L_r, L_VGG, L_c, ray sign); False = the paper's "w/o rendering"."""
     use_shading: bool = True
     """Shading losses (L_c, L_s); False = the paper's "w/o shading"."""
+    render_geometry: bool = True
+    """Whether the traced patches' colour terms (L_r, L_VGG, L_c) move the geometry, through
+    the differentiable hit points and the normals there (the paper's way). False detaches both:
+    those terms then train only what colours and shades a hit (albedo, light code, shading
+    network, and the features they read), while the ray sign term still shapes the silhouette.
+    Why: on a 2-core CPU (global batch 8, lr 3.5e-5) the full rendering losses pulled the
+    body-conditioned field's IoU from 0.742 to 0.733-0.736 within 400 steps, and without them
+    it stayed at 0.745 (small-body-s, -t, -u; README Training)."""
 
     # --- bookkeeping -----------------------------------------------------------------------
     amp: str = "bf16"

@@ -124,6 +124,8 @@ class PhorhumObjective(nn.Module):
                          t_min[..., None] * dirs], 1)  # (B, 3R, 3)
         x_hat, d_t, _ = differentiable_intersection(m, enc, x_t, torch.cat([dirs, -dirs, dirs], 1))
         xf, xb = x_hat[:, :R], x_hat[:, R:2 * R]
+        if not cfg.render_geometry:  # the colour terms train colour and light, not the surface
+            xf, xb = xf.detach(), xb.detach()
         terms["ray_sign"] = L.sign_loss(d_t[:, 2 * R:], fg, k, valid)
         total = cfg.w_ray_sign * terms["ray_sign"]
 
@@ -147,7 +149,7 @@ class PhorhumObjective(nn.Module):
             total = total + cfg.w_vgg * terms["vgg"]
 
         if self.cfg.use_shading and cfg.w_c > 0:
-            shade_f = m.shade(n_f, enc.code)
+            shade_f = m.shade(n_f if cfg.render_geometry else n_f.detach(), enc.code)
             terms["c"] = L.shading_loss(alb_f, shade_f, batch["patch_rgb"], mf)
             total = total + cfg.w_c * terms["c"]
         return total

@@ -147,3 +147,31 @@ def test_init_may_change_the_bounds_and_names_what_else_differs(sphere_data, tmp
     wider = dataclasses.replace(ModelConfig.tiny(), mlp_width=ModelConfig.tiny().mlp_width * 2)
     with pytest.raises(ConfigError, match="differs in mlp_width"):
         train(sphere_data, tmp_path / "c", wider, cfg, init=init)
+
+
+@pytest.mark.parametrize("render_geometry", [True, False])
+def test_render_geometry_switch_decides_whether_the_colour_terms_move_the_surface(sphere_data, render_geometry):
+    """The traced patches' colour terms (L_r, L_VGG, L_c) reach the field's SDF output only
+    through the differentiable hits and their normals: with ``render_geometry=False`` its row of
+    the last layer gets no gradient from them, while the albedo rows still do."""
+    from phorhum_cli.train.objective import PhorhumObjective
+
+    cfg = TrainConfig.tiny().replace(render_geometry=render_geometry, w_ray_sign=0.0)
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.tiny())
+    ds = SynthTrainDataset(sphere_data, cfg, 32)
+    batch = collate([ds[(7, i)] for i in range(2)])
+    obj = PhorhumObjective(model, cfg)
+    enc = model.encode(batch["image"])
+    terms: dict = {}
+    loss = obj._rendering(enc, batch, terms, model.sharpness)
+    assert terms["hit_front"] > 0.5  # the tiny sphere prior is hit: there is something to learn from
+    model.zero_grad()
+    loss.backward()
+    w = model.field.out.weight.grad  # (4, width): row 0 the SDF, rows 1-3 the albedo
+    assert w[1:].abs().sum() > 0
+    sdf_grad = w[0].abs().sum().item() + model.field.out.bias.grad[0].abs().item()
+    if render_geometry:
+        assert sdf_grad > 1e-6
+    else:
+        assert sdf_grad == 0.0
