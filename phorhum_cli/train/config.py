@@ -123,7 +123,9 @@ class TrainConfig:
     network, and the features they read), while the ray sign term still shapes the silhouette.
     Why: on a 2-core CPU (global batch 8, lr 3.5e-5) the full rendering losses pulled the
     body-conditioned field's IoU from 0.742 to 0.733-0.736 within 400 steps, and without them
-    it stayed at 0.745 (small-body-s, -t, -u; README Training)."""
+    it stayed at 0.745 (small-body-s, -t, -u). With this off IoU still fell to 0.738, and with
+    the ray sign term off as well it held at 0.742 (small-body-v, -w; README Training): the hit
+    points are not what lowers it. Kept as a training option, default the paper's."""
 
     # --- bookkeeping -----------------------------------------------------------------------
     amp: str = "bf16"
