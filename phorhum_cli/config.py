@@ -99,6 +99,11 @@ class ModelConfig:
     the arm, while a skirt's hem may stand 20 cm off the legs: one bound for both let the
     network grow the forearms of a photo into deep slabs that the photo's silhouette cannot
     remove (they stand out toward and away from the camera)."""
+    body_residual_arms_back: bool = False
+    """Prior ``body``, with ``body_residual_arms``: apply the arms' bound only where the nearest
+    body point faces away from the camera (:func:`phorhum_cli.model.fields.back_weight`), so the
+    fin grown behind a forearm goes while a hand reaching toward the camera, or an object held in
+    front of the body or beside it, keeps the full ``body_residual``."""
     input_matte: bool = True
     """The network sees the person on a white background: training replaces the render's
     background using its mask, and ``reconstruct`` mattes the photo with the detector's

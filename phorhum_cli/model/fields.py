@@ -80,17 +80,40 @@ def arm_weight(rest: torch.Tensor) -> torch.Tensor:
     return ramp(rest[:, 0].abs(), *ARM_X) * ramp(rest[:, 2], *ARM_Z)
 
 
-def bound_residual(res: torch.Tensor, cfg: ModelConfig, rest: torch.Tensor | None = None) -> torch.Tensor:
+ARM_BACK = (0.2, 0.6)
+"""n . x/|x| (the nearest body point's normal against the camera ray) over which
+``ModelConfig.body_residual_arms_back`` fades the arms' bound in: 0 where the body faces the camera
+or is seen edge-on (a hand reaching forward, an object held in front or beside it), 1 where it
+faces away (the fin a network grows behind a forearm, which no silhouette shows)."""
+
+
+def back_weight(normal: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """Body normals (N, 3) at the nearest body points and the points x (N, 3) in the camera frame
+    (camera at the origin) -> (N,) in [0, 1]: 1 where the body faces away from the camera."""
+    lo, hi = ARM_BACK
+    cos = (normal * x).sum(-1) / x.norm(dim=-1).clamp(min=1e-6)
+    t = ((cos - lo) / (hi - lo)).clamp(0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def bound_residual(res: torch.Tensor, cfg: ModelConfig, rest: torch.Tensor | None = None,
+                   normal: torch.Tensor | None = None, x: torch.Tensor | None = None) -> torch.Tensor:
     """f's raw SDF residual (N,) -> bounded (N,): r tanh(f / r) with r = ``body_residual`` where
     f grows the body (f < 0: clothing, hair), c tanh(f / c) with c = ``body_carve`` where it
     carves into it (f > 0). Both have slope 1 at 0, so the bound is C1 and changes nothing for
     small residuals; with c < r the network cannot remove more than c of the fitted body.
     With ``body_residual_arms`` and the nearest body points' rest-pose coordinates ``rest``
-    (N, 3), r falls to that bound on the arms (:func:`arm_weight`), per point."""
+    (N, 3), r falls to that bound on the arms (:func:`arm_weight`), per point; with
+    ``body_residual_arms_back`` as well, only where the nearest body point faces away from the
+    camera (:func:`back_weight` of its body ``normal`` (N, 3) and the point ``x`` (N, 3), camera
+    frame; without them the arms' bound applies all round)."""
     r = cfg.body_residual
     c = cfg.carve_bound
     if cfg.body_residual_arms and rest is not None:
-        r = r + arm_weight(rest) * (cfg.body_residual_arms - r)  # (N,)
+        w = arm_weight(rest)  # (N,)
+        if cfg.body_residual_arms_back and normal is not None and x is not None:
+            w = w * back_weight(normal, x)
+        r = r + w * (cfg.body_residual_arms - r)  # (N,)
     elif c == r:
         return r * torch.tanh(res / r)
     return torch.where(res > 0, c * torch.tanh(res / c), r * torch.tanh(res / r))
@@ -156,7 +179,7 @@ class ImplicitField(nn.Module):
         res = o[:, 0]
         if self.cfg.prior == "body":
             prior = body[:, 0]  # signed distance to the fitted body (m)
-            res = bound_residual(res, self.cfg, body[:, 4:7])
+            res = bound_residual(res, self.cfg, body[:, 4:7], body[:, 1:4], x_metric)
         else:
             q = (x_metric - center) / self.axes
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()
@@ -211,7 +234,7 @@ class ImplicitField(nn.Module):
         res = o[:, 0]
         if self.cfg.prior == "body":
             prior = body[s:e, 0]
-            res = bound_residual(res, self.cfg, body[s:e, 4:7])
+            res = bound_residual(res, self.cfg, body[s:e, 4:7], body[s:e, 1:4], x_metric[s:e])
         else:
             q = (x_metric[s:e] - center) / self.axes
             prior = (q.norm(dim=-1) - 1.0) * self.axes.min()

@@ -144,7 +144,8 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
             from ..model.phorhum import grow_from
 
             # The prior and its bounds may change (same tensors or grown ones), nothing else.
-            may_change = ("name", "prior", "body_pe_freqs", "body_residual", "body_carve", "body_residual_arms")
+            may_change = ("name", "prior", "body_pe_freqs", "body_residual", "body_carve", "body_residual_arms",
+                          "body_residual_arms_back")
             differ = [f.name for f in dataclasses.fields(model_cfg)
                       if f.name not in may_change and getattr(model.cfg, f.name) != getattr(model_cfg, f.name)]
             if differ:

@@ -161,3 +161,29 @@ def test_arm_weight_separates_annys_arms_from_its_body():
     assert float(w[below_elbow].min()) > 0.99
     assert float(np.median(w[on_arm])) == 1.0
     assert float(w[~on_arm].max()) < 0.5 and float((w[~on_arm] > 0).mean()) < 0.05
+
+
+def test_arm_bound_back_only_caps_growth_behind_the_arms():
+    """body_residual_arms_back: the arms' bound holds where the nearest arm point faces away from
+    the camera (a fin behind the forearm), not where it faces the camera or is seen edge-on (a hand
+    reaching forward, a camera held beside the face), and never off the arms."""
+    from phorhum_cli.model.fields import back_weight, bound_residual
+
+    hand = [0.45, 0.0, 0.10]
+    rest = torch.tensor([hand, hand, hand, [0.08, 0.10, 0.20]], dtype=torch.float64)  # 3 on the hand, chest
+    normal = torch.tensor([[0.0, 0.0, 1.0],   # faces away from the camera (which looks down +z)
+                           [0.0, 0.0, -1.0],  # faces the camera
+                           [1.0, 0.0, 0.0],   # edge-on, seen from the side of the hand
+                           [0.0, 0.0, 1.0]], dtype=torch.float64)  # the chest's back
+    x = torch.tensor([[0.0, 0.0, 2.8]] * 4, dtype=torch.float64)
+    assert back_weight(normal, x).tolist() == [1.0, 0.0, 0.0, 1.0]
+    cfg = dataclasses.replace(ModelConfig.small_body(), body_carve=0.025, body_residual_arms=0.08,
+                              body_residual_arms_back=True)
+    big = torch.full((4,), -1.0, dtype=torch.float64)
+    grown = bound_residual(big, cfg, rest, normal, x)
+    arm, full = -0.08 * np.tanh(1 / 0.08), -0.2 * np.tanh(1 / 0.2)
+    assert torch.allclose(grown, torch.tensor([arm, full, full, full], dtype=torch.float64))
+    # without normals the bound is the all-round arms' bound; without the switch too
+    all_round = bound_residual(big, dataclasses.replace(cfg, body_residual_arms_back=False), rest, normal, x)
+    assert torch.equal(bound_residual(big, cfg, rest), all_round)
+    assert torch.allclose(all_round[:3], torch.full((3,), arm, dtype=torch.float64))
