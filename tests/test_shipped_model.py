@@ -87,7 +87,7 @@ def test_shipped_weights_keep_both_feet_of_the_real_photo(tmp_path):
     at all pieces and passed it); small-body-d 400 kept it attached, and small-body-g 500 bounds
     how far the network may carve into the fitted body (2.5 cm) so that every one of its
     checkpoints kept both legs, as did small-body-i's, small-body-i2's and small-body-k's (the mean of k's
-    checkpoints 400-550 shipped now; this can fail)."""
+    checkpoints 400-550 shipped now; this can fail). Also: no blades behind the hands."""
     from pathlib import Path
 
     from phorhum_cli.pipeline import reconstruct
@@ -96,3 +96,39 @@ def test_shipped_weights_keep_both_feet_of_the_real_photo(tmp_path):
     rec = reconstruct(photo, tmp_path, resolution=128)
     left, right = leg_ends(Path(rec["out_dir"]) / "mesh_albedo.glb")
     assert left < 0.05 and right < 0.05, (left, right)
+    # the same reconstruction, seen from the side: the sleeves' blades behind the hands
+    # (ModelConfig.body_residual_arms_back, 0.06 m in the shipped config): 4-7 cm behind the
+    # fitted hands and forearms, against 13-20 cm with the same weights without the bound
+    behind = depth_behind_arms(Path(rec["out_dir"]))
+    assert len(behind) >= 4 and max(behind) < 0.10, behind
+
+
+def depth_behind_arms(out_dir) -> list[float]:
+    """How far (m) the mesh reaches behind the fitted arms of a result, at the heights of the hands
+    and forearms (49-55 % of the mesh's height): per height and side, the section's loop around
+    the fitted arm against that arm's own loop (upright frame, +z toward the camera)."""
+    import json
+
+    import numpy as np
+    import trimesh
+
+    s = np.load(out_dir / "surface.npz")
+    offset = np.asarray(json.loads((out_dir / "result.json").read_text())["upright_offset"])
+    mesh = trimesh.Trimesh(s["vertices"] * np.array([1.0, -1.0, -1.0]) + offset, s["faces"], process=False)
+    body = trimesh.load(out_dir / "body.glb", force="mesh")
+    out = []
+    for frac in (0.49, 0.52, 0.55):
+        y = frac * mesh.bounds[1, 1]
+        cut_b = body.section(plane_origin=[0, y, 0], plane_normal=[0, 1, 0])
+        cut_m = mesh.section(plane_origin=[0, y, 0], plane_normal=[0, 1, 0])
+        if cut_b is None or cut_m is None:
+            continue
+        for side in (1.0, -1.0):
+            arms = [e for e in cut_b.discrete if side * e[:, 0].mean() > 0.17]
+            loops = [e for e in cut_m.discrete if side * e[:, 0].mean() > 0.12]
+            if arms and loops:
+                arm = max(arms, key=len)
+                c = arm.mean(0)
+                loop = min(loops, key=lambda e: float(np.abs(e.mean(0) - c)[[0, 2]].sum()))
+                out.append(float(arm[:, 2].min() - loop[:, 2].min()))
+    return out
