@@ -87,7 +87,7 @@ def test_shipped_weights_keep_both_feet_of_the_real_photo(tmp_path):
     at all pieces and passed it); small-body-d 400 kept it attached, and small-body-g 500 bounds
     how far the network may carve into the fitted body (2.5 cm) so that every one of its
     checkpoints kept both legs, as did small-body-i's, small-body-i2's and small-body-k's (the mean of k's
-    checkpoints 400-550 shipped now; this can fail). Also: no blades behind the hands."""
+    checkpoints 400-550, and its soup with small-body-y shipped now; this can fail). Also: no blades behind the hands."""
     from pathlib import Path
 
     from phorhum_cli.pipeline import reconstruct
