@@ -17,7 +17,13 @@ smooth as the truth). Not in the paper's table."""
 EXTRA_COLUMNS = [("chamfer_l1_cm", "Ch-L1 cm", 2), ("p2s_rec_to_gt_cm", "P2S r→g cm", 2),
                  ("p2s_gt_to_rec_cm", "P2S g→r cm", 2), ("back_normals_ssim", "back N SSIM", 2),
                  ("back_normals_psnr", "back N PSNR", 2), ("back_albedo_ssim", "back A SSIM", 2),
-                 ("back_albedo_psnr", "back A PSNR", 2), ("icp_scale", "ICP scale", 3)]
+                 ("back_albedo_psnr", "back A PSNR", 2), ("icp_scale", "ICP scale", 3),
+                 ("front_mask_iou", "front mask IoU", 3), ("front_missed", "missed", 3), ("front_extra", "extra", 3),
+                 ("normals_psnr_both", "N PSNR both", 2), ("shaded_psnr_both", "S PSNR both", 2),
+                 ("albedo_psnr_both", "A PSNR both", 2), ("albedo_psnr_true_vertex", "A PSNR true mesh", 2)]
+"""After ICP scale: the front silhouettes' 2D IoU, the true-mask pixels the reconstruction misses and
+its pixels outside it (shares of the true mask), N / S / A PSNR inside both masks, and the true
+mesh's own vertex albedo scored like A PSNR (its ceiling)."""
 
 _ = None
 PAPER_ROWS = [

@@ -15,6 +15,9 @@ Per example (paper §4.1):
 * **roughness** of the front normals: mean angle between neighbouring pixels' normals of the
   rendered prediction and of the GT normal map, both over the *intersection* of the two masks
   (the same pixels), and their ratio (1.0 = as smooth as the truth).
+* **what the union costs** (:func:`front_overlap_scores`): the front masks' 2D IoU, the pixels
+  missed and added, the three images' PSNR inside both masks, and ``albedo_psnr_true_vertex``,
+  the true mesh's own vertex albedo scored like the reconstruction's (the ceiling of A PSNR).
 """
 from __future__ import annotations
 
@@ -191,6 +194,27 @@ def _image_scores(prefix: str, gt: dict, rec: dict, mask: np.ndarray, keys: Iter
     return out
 
 
+def front_overlap_scores(gt: dict, rec: dict, gt_mask: np.ndarray, rec_mask: np.ndarray) -> dict:
+    """How much of the front image scores is the silhouettes' overlap: gt / rec front images
+    (name -> (R, R, 3)) and their (R, R) bool masks -> ``front_mask_iou`` (2D IoU of the masks),
+    ``front_missed`` / ``front_extra`` (true-mask pixels the reconstruction misses, its pixels
+    outside the true mask, both as shares of the true mask) and ``{normals,shaded,albedo}_psnr_both``
+    (PSNR inside the intersection: the colours where both are seen).
+
+    Why: the image metrics are taken inside the union of the masks, where a pixel only one side
+    covers compares a colour with black; a silhouette one pixel off all round at 256² is ~10 % of
+    a person's pixels, which weighs more in the union PSNR than the colours do."""
+    g, r = np.asarray(gt_mask, bool), np.asarray(rec_mask, bool)
+    n = max(int(g.sum()), 1)
+    union = int((g | r).sum())
+    out = {"front_mask_iou": float((g & r).sum() / union) if union else 0.0,
+           "front_missed": float((g & ~r).sum() / n), "front_extra": float((r & ~g).sum() / n)}
+    both = g & r
+    for k in IMAGE_KEYS:
+        out[f"{k}_psnr_both"] = M.psnr(gt[k], rec[k], both) if both.any() else math.nan
+    return out
+
+
 def example_body(ex: Example, how: str = "fit", device="cpu", silhouette: np.ndarray | None = None):
     """The BodySDF a body-prior network reconstructs ``ex`` around: fitted to its picture like a
     photo's (``fit``) or its true body (``true``), depth-normalised either way. ``silhouette``:
@@ -306,6 +330,11 @@ def evaluate_example(model, ex: Example, settings: EvalSettings, device="cpu",
         rec_front, rec_back = blank, blank
         rec_mask = rec_back_mask = np.zeros((R, R), bool)
     row.update(_image_scores("", gt_front, rec_front, ex.mask | rec_mask, IMAGE_KEYS))
+    row.update(front_overlap_scores(gt_front, rec_front, ex.mask.astype(bool), rec_mask))
+    # the ceiling of the front albedo score: the true mesh's own vertex albedo rendered the same
+    # way (a vertex colour per ~1 cm cannot carry a print's detail)
+    gt_self, gt_self_mask = _render(ex.vertices, ex.faces, gt_normals, gt_alb, gt_alb, R)
+    row["albedo_psnr_true_vertex"] = M.psnr(gt_front["albedo"], gt_self["albedo"], ex.mask.astype(bool) | gt_self_mask)
     row.update(_image_scores("back_", gt_back, rec_back, gt_back_mask | rec_back_mask, ("normals", "albedo")))
     row.update(roughness_scores(rec_front["normals"] * 2.0 - 1.0, ex.normal_front, ex.mask & rec_mask))
 
@@ -436,6 +465,9 @@ def evaluate(examples: list, checkpoints: list[str | None], out_dir: str | Path,
                         "roughness_*_deg": "mean angle between neighbouring pixels' front normals (rendered prediction / GT map) inside the intersection of their masks, degrees",
                         "roughness_ratio": "roughness_pred_deg / roughness_true_deg (mean row: ratio of the means); 1.0 = as smooth as the truth",
                         "*_ssim / *_psnr": "inside the union of GT and reconstruction masks; PSNR in dB, data range 1",
+                        "*_psnr_both": "inside the intersection of the two front masks (the colours where both are seen), dB",
+                        "front_mask_iou / front_missed / front_extra": "2D IoU of the front masks; true-mask pixels the reconstruction misses and its pixels outside the true mask, as shares of the true mask",
+                        "albedo_psnr_true_vertex": "the true mesh's own vertex albedo rendered and scored like albedo_psnr: its ceiling, dB",
                         "*_lpips": "null: LPIPS weights are not available locally"},
               "checkpoints": blocks}
     clean = json.loads(json.dumps(record, default=float), parse_constant=lambda c: None)

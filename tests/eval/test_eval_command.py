@@ -61,6 +61,13 @@ def test_evaluate_writes_results_and_pictures(tiny, monkeypatch):
     for r in block["rows"]:
         assert 0 < r["roughness_true_deg"] < 30 and 0 < r["roughness_pred_deg"] < 30
     assert m["roughness_ratio"] == pytest.approx(m["roughness_pred_deg"] / m["roughness_true_deg"])
+    # What the union costs: the silhouettes' overlap, the colours where both are seen, and the
+    # true mesh's own vertex albedo scored the same way (its ceiling).
+    for r in block["rows"]:
+        assert 0.0 < r["front_mask_iou"] <= 1.0 and 0.0 <= r["front_missed"] <= 1.0
+        assert r["albedo_psnr_both"] >= r["albedo_psnr"] and r["normals_psnr_both"] >= r["normals_psnr"]
+        assert r["albedo_psnr_true_vertex"] > r["albedo_psnr"]
+    assert "front mask IoU" in md and "A PSNR true mesh" in md
     # No overwrite without --force; with it, fine.
     assert run(monkeypatch, "--data", root / "data", "--checkpoint", ckpt, "--out", out, *FAST) == 2
     assert run(monkeypatch, "--data", root / "data", "--checkpoint", ckpt, "--out", out, "--limit", "1",

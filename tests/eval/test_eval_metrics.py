@@ -70,3 +70,21 @@ def test_lpips_is_none_without_local_weights():
         pytest.skip("LPIPS weights are installed here")
     img = np.zeros((16, 16, 3))
     assert metrics.image_metrics(img, img)["lpips"] is None
+
+
+def test_front_overlap_scores_split_the_union():
+    """Two 10 x 10 squares, one shifted by 2 px: IoU 80 / 120, 20 % missed and 20 % added; inside
+    both, colours 0.5 against 0.6 are 20 dB apart, while the union compares 40 pixels with black."""
+    from phorhum_cli.eval.runner import IMAGE_KEYS, front_overlap_scores
+
+    g = np.zeros((32, 32), bool)
+    g[5:15, 5:15] = True
+    r = np.roll(g, 2, axis=1)
+    gt = {k: np.where(g[..., None], 0.5, 0.0).repeat(3, -1) for k in IMAGE_KEYS}
+    rec = {k: np.where(r[..., None], 0.6, 0.0).repeat(3, -1) for k in IMAGE_KEYS}
+    s = front_overlap_scores(gt, rec, g, r)
+    assert s["front_mask_iou"] == pytest.approx(80 / 120)
+    assert s["front_missed"] == pytest.approx(0.2) and s["front_extra"] == pytest.approx(0.2)
+    for k in IMAGE_KEYS:
+        assert s[f"{k}_psnr_both"] == pytest.approx(20.0)
+        assert metrics.psnr(gt[k], rec[k], g | r) < 12.0
