@@ -63,13 +63,23 @@ def _usage() -> tuple[float, float, float]:
 
 
 def matmul_peak(n: int = 2048, reps: int = 5, dtype=None) -> tuple[float, float]:
-    """fp32 (or ``dtype``) GFLOP/s of an n x n matmul in this process: per wall second, and per
+    """fp32 (or ``dtype``) GFLOP/s of an n x n matmul (smaller where one is slow) in this process: per wall second, and per
     CPU second (user + system over all threads: on a loaded machine the ratio to this one still
     means something)."""
     import torch
 
-    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
-    a @ b
+    # Where the CPU has no kernel for ``dtype`` (bfloat16 on an AMD EPYC without AVX512-BF16 runs
+    # at ~0.3 GFLOP/s) six 2048² products take six minutes: grow n from 256 only while one product
+    # stays under 0.25 s, so such a dtype is measured on a smaller matrix in a second or two.
+    m = 256
+    while True:
+        a, b = torch.randn(m, m, dtype=dtype), torch.randn(m, m, dtype=dtype)
+        t = time.perf_counter()
+        a @ b
+        if m >= n or 8 * (time.perf_counter() - t) > 0.25:  # the next size costs 8 times this one
+            break
+        m *= 2
+    n = m
     t0 = _usage()
     for _ in range(reps):
         a @ b
