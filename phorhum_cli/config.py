@@ -239,6 +239,13 @@ class MeshConfig:
     """How far (share of the matte's side) the surface may reach past the matte's 0.5 contour."""
     silhouette_blend: float = 0.02
     """Width (m) over which the field's surface and the cone's meet (a smooth maximum; 0: max)."""
+    silhouette_inflate: float = 0.006
+    """With ``silhouette``: lower the SDF by up to this much (m) where a point projects onto the
+    matte's rim, so the surface reaches out to the outline the cone then cuts (0: off). The field
+    read from a 128² input lies a few millimetres inside the outline of thin, convex parts."""
+    silhouette_inflate_band: float = 0.012
+    """Depth (m, lateral distance inside the cone) over which the inflation fades from its full
+    value at the outline to 0."""
     precision: str = "auto"
     """Arithmetic of f's layers in the octree and the colour pass of ``reconstruct``: ``fp32``;
     ``bf16``: bfloat16 products summed in float32 (the octree: ``ImplicitField._forward_frozen_bf16``,
@@ -261,4 +268,6 @@ class MeshConfig:
         _check(self.refine_band >= 0, "refine_band must be >= 0")
         _check(0.0 <= self.silhouette_margin < 0.5, f"silhouette_margin {self.silhouette_margin} must be in [0, 0.5)")
         _check(self.silhouette_blend >= 0.0, f"silhouette_blend {self.silhouette_blend} must be >= 0")
+        _check(0.0 <= self.silhouette_inflate <= 0.05, f"silhouette_inflate {self.silhouette_inflate} must be in [0, 0.05] m")
+        _check(self.silhouette_inflate_band > 0.0, f"silhouette_inflate_band {self.silhouette_inflate_band} must be > 0")
         _check(self.precision in ("auto", "fp32", "bf16"), f"precision {self.precision!r} must be auto, fp32 or bf16")

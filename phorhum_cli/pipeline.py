@@ -107,17 +107,21 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
 
     hull = None
     if silhouette is not None and mesh_cfg.silhouette:
-        from .geometry.silhouette import SilhouetteBound, smooth_max
+        from .geometry.silhouette import SilhouetteBound, carved_field, smooth_max
 
         hull = SilhouetteBound(silhouette, mesh_cfg.silhouette_margin)
         if hull.empty:
             hull = None  # an empty matte says nothing: do not carve everything away
 
+    inflate = mesh_cfg.silhouette_inflate if hull is not None else 0.0
+
     def sdf(points: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             p = torch.from_numpy(points).to(device)[None]  # (1, N, 3)
             d = model.query_sdf(enc, p)[0].float().cpu().numpy()
-        return d if hull is None else smooth_max(d, hull(points), mesh_cfg.silhouette_blend)[0]
+        if hull is None:
+            return d
+        return carved_field(d, hull(points), mesh_cfg.silhouette_blend, inflate, mesh_cfg.silhouette_inflate_band)
 
     prior = None
     if body is not None and model.cfg.prior == "body":
@@ -127,7 +131,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         grow, carve = model.cfg.body_residual, model.cfg.carve_bound
         if s < 0:
             grow, carve = carve, grow
-        prior = Prior(body.distance, abs(s) * grow, abs(s) * carve, hull=hull, blend=mesh_cfg.silhouette_blend)
+        prior = Prior(body.distance, abs(s) * grow + inflate, abs(s) * carve, hull=hull, blend=mesh_cfg.silhouette_blend)
     bf16 = mesh_cfg.precision == "bf16" or (mesh_cfg.precision == "auto" and device.type == "cpu" and bf16_native())
     model.field.frozen_bf16 = bf16
     try:

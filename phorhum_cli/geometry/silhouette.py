@@ -105,6 +105,23 @@ def smooth_max(a: np.ndarray, b: np.ndarray, k: float) -> tuple[np.ndarray, np.n
     return (h * a + (1.0 - h) * b + k * h * (1.0 - h)).astype(np.float32), h.astype(np.float32)
 
 
+def carved_field(d: np.ndarray, h: np.ndarray, blend: float, inflate: float = 0.0, band: float = 0.02) -> np.ndarray:
+    """The SDF the meshing evaluates where the person's matte is known: the field d (N,) and the
+    cone's distance h (N,) (:class:`SilhouetteBound`) -> (N,) float32.
+
+    ``inflate`` (m) first lowers d by up to that much where a point projects onto the matte's rim:
+    by all of it at the outline and outside it, fading linearly to nothing ``band`` (m) inside it.
+    A field read from a low-resolution input lies a few millimetres inside the outline of thin,
+    convex parts (limbs, the head); lowered along the rim's rays only, the surface reaches out
+    across the ray to the outline, and the cone (a smooth maximum, ``blend``) then cuts it there.
+    Points deeper than ``band`` inside the outline, the middle of the front and back, keep d. The
+    change is at most ``inflate`` and (inflate / band)-Lipschitz: keep that ratio at most 0.5 for
+    the octree's bounds (``MeshConfig.band``)."""
+    if inflate > 0.0:
+        d = d - inflate * np.clip(1.0 + h / band, 0.0, 1.0)
+    return smooth_max(d, h, blend)[0]
+
+
 def photo_matte(mask: np.ndarray, transform: dict | None, image_shape: tuple[int, ...] | None) -> np.ndarray:
     """The detector's matte (S, S) in the crop with the crop's padding (outside the original
     photo, ``transform`` as :func:`phorhum_cli.detect.crop.warp_window` gives it) set to 1."""

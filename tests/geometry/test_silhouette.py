@@ -8,7 +8,7 @@ from phorhum_cli import camera
 from phorhum_cli.config import MeshConfig
 from phorhum_cli.errors import ConfigError
 from phorhum_cli.geometry.octree import Prior, dense_grid, extract_mesh
-from phorhum_cli.geometry.silhouette import SilhouetteBound, photo_matte, smooth_max
+from phorhum_cli.geometry.silhouette import SilhouetteBound, carved_field, photo_matte, smooth_max
 
 C = np.array(camera.BOX_CENTER)
 S = 256
@@ -103,3 +103,39 @@ def test_smooth_max_bounds_and_weights():
     far = np.abs(a) > 0.0201
     assert np.allclose(v[far], np.maximum(a, b)[far]) and set(np.unique(w[far])) <= {0.0, 1.0}
     assert abs(float(w[50]) - 0.5) < 1e-6  # equal fields: half each
+
+
+def test_inflation_reaches_the_outline_and_leaves_the_middle():
+    """A 0.30 m sphere seen through a disk matte slightly wider than its outline (the field lies
+    inside the matte's edge, as the network's does): lowered by 8 mm along the rim's rays (band
+    2 cm), the outline moves out by ~8 mm (within a voxel) and stays inside the cone, while the
+    sphere's front pole, 0.3 m inside the outline, stays where it was; the octree mesh of the
+    inflated field is marching cubes of its dense grid."""
+    z = float(C[2])
+    r_sphere = 0.30
+    # the outline of the sphere is the tangent cone: its NDC radius is that of r / sqrt(z² - r²)
+    ndc = camera.FOCAL * r_sphere / np.sqrt(z ** 2 - r_sphere ** 2)
+    hull = SilhouetteBound(disk_matte(ndc + 0.02), margin=0.0)
+
+    def ball(p):
+        return (np.linalg.norm(p - C, axis=1) - r_sphere).astype(np.float32)
+
+    cfg = MeshConfig(resolution=128, coarse_resolution=16)
+    meshes = {}
+    for tau in (0.0, 0.008):
+        def field(p, tau=tau):
+            return carved_field(ball(p), hull(p), 0.0, tau, 0.02)
+
+        mesh = extract_mesh(field, cfg, prior=Prior(lambda p: np.clip(ball(p), -0.3, 0.3), 0.05 + tau, hull=hull))
+        vals, vox = dense_grid(field, mesh.stats.bounds, 128)
+        v, f, _, _ = marching_cubes(vals, 0.0, spacing=(vox,) * 3)
+        assert len(mesh.vertices) == len(v) and np.abs(mesh.vertices - (v + mesh.stats.bounds[0])).max() < 1e-5
+        assert hull(mesh.vertices).max() < vox
+        meshes[tau] = (mesh.vertices, vox)
+    (v0, vox0), (v1, vox1) = meshes[0.0], meshes[0.008]
+    # the outline: the largest lateral angle from the optical axis, as a lateral distance at the centre's depth
+    lateral = lambda v: float(np.linalg.norm(camera.project_np(v), axis=1).max()) * z / camera.FOCAL  # noqa: E731
+    grown = lateral(v1) - lateral(v0)
+    assert abs(grown - 0.008) < max(vox0, vox1), grown
+    front = lambda v: float(v[:, 2].min())  # noqa: E731
+    assert abs(front(v1) - front(v0)) < 0.5 * max(vox0, vox1), (front(v0), front(v1))
