@@ -232,9 +232,10 @@ class MeshConfig:
     """When the person's matte is known (``reconstruct --silhouette`` with detection;
     ``evaluate --silhouette``), keep the surface inside the matte's cone: the SDF evaluated is a
     smooth maximum of sdf and the distance outside the cone (:mod:`phorhum_cli.geometry.silhouette`).
-    Off by default: on the test split it helps a little (README "Mesh extraction"), but on real
-    photos the cone follows MediaPipe's coarse mask, whose staircase edge shows as faint
-    horizontal ribs on the cut sides when seen from the side."""
+    Off in this config (``evaluate`` compares with earlier sessions without it); ``reconstruct``
+    turns it on by default since the twenty-seventh session: with the detector's refined matte and
+    ``silhouette_inflate``, on the 25 test examples Ch 2.40 -> 2.35, IoU 0.725 -> 0.729, N / S / A
+    PSNR +0.41 / +0.38 / +0.32 dB, NC 0.859 -> 0.858 (README "Mesh extraction")."""
     silhouette_margin: float = 0.002
     """How far (share of the matte's side) the surface may reach past the matte's 0.5 contour."""
     silhouette_blend: float = 0.02
@@ -242,7 +243,9 @@ class MeshConfig:
     silhouette_inflate: float = 0.006
     """With ``silhouette``: lower the SDF by up to this much (m) where a point projects onto the
     matte's rim, so the surface reaches out to the outline the cone then cuts (0: off). The field
-    read from a 128² input lies a few millimetres inside the outline of thin, convex parts."""
+    read from a 128² input lies a few millimetres inside the outline of thin, convex parts. On the
+    25 test examples (true matte) 6 mm over 12 mm: front mask IoU 0.904 -> 0.912, N / S / A PSNR
+    +0.25 / +0.14 / +0.13 dB, IoU 0.752 -> 0.749 (README "Mesh extraction")."""
     silhouette_inflate_band: float = 0.012
     """Depth (m, lateral distance inside the cone) over which the inflation fades from its full
     value at the outline to 0."""

@@ -347,7 +347,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
                 resolution: int = 256, device: str = "auto", fmt: str = "glb", detect: bool = True,
                 texture: bool = False, texture_size: int = 2048, overwrite: bool = False,
                 progress: ProgressFn | None = None, model=None, albedo: str = "photo",
-                silhouette: bool = False, precision: str = "auto", landmark_image: np.ndarray | None = None,
+                silhouette: bool = True, precision: str = "auto", landmark_image: np.ndarray | None = None,
                 early=None) -> dict:
     """Reconstruct ``image_path`` into ``out_dir/<stem>/``; return the result record (result.json).
 
@@ -360,7 +360,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path = "out", checkpoint:
     the whitening (``detect.crop.CropResult.landmark_crop``).
 
     ``silhouette``: keep the surface inside the cone of the detector's matte
-    (``MeshConfig.silhouette``; off by default, see there). ``precision``: the meshing's
+    (``MeshConfig.silhouette``; on by default since the twenty-seventh session, see there). ``precision``: the meshing's
     arithmetic (``MeshConfig.precision``: auto, fp32 or bf16).
 
     ``albedo``: ``photo`` (the seen side de-lit from the full-resolution photo,

@@ -27,7 +27,7 @@ def evaluate(
     feature_interp: Optional[str] = typer.Option(None, "--feature-interp", help="Read the checkpoints' pixel-aligned features with bilinear or bicubic interpolation instead of the mode their config stores (same weights)."),
     body: str = typer.Option("fit", "--body", help="Body-prior networks: 'fit' the body to each picture (as reconstruct does) or use the example's 'true' body."),
     residual: bool = typer.Option(True, "--residual/--no-residual", help="--no-residual: switch f's SDF output off (a body-prior network then gives the fitted body alone)."),
-    silhouette: bool = typer.Option(False, "--silhouette/--no-silhouette", help="Keep the surface inside the cone of the example's mask, as reconstruct --silhouette does with the detector's matte."),
+    silhouette: bool = typer.Option(False, "--silhouette/--no-silhouette", help="Keep the surface inside the cone of the example's mask and reach out to its outline, as reconstruct does with the detector's matte by default (off here, to compare with earlier evaluations)."),
     matte: str = typer.Option("true", "--matte", help="The matte the network's input is cut out with: the example's 'true' mask, or the 'detector''s (MediaPipe's segmentation, as reconstruct gets it from a photo)."),
     albedo: str = typer.Option("network", "--albedo", help="Albedo the A and S renders score: 'network' (the network's own, as the paper and earlier rows) or 'photo' (what reconstruct writes: the seen side de-lit from the example's picture)."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or cuda:N."),

@@ -25,7 +25,7 @@ def reconstruct(
     all_people: bool = typer.Option(False, "--all", help="Every person of a group photo: OUT/<image name>_person<i>/ "
                                     "each, numbered left to right, and OUT/<image name>_group/group.json."),
     min_height: float = typer.Option(64.0, "--min-height", help="With --all: skip people shorter than this, pixels."),
-    silhouette: bool = typer.Option(False, "--silhouette/--no-silhouette", help="Keep the surface inside the cone of the detector's matte (no surface where the photo shows background; the cut sides can show the matte's staircase edge from the side)."),
+    silhouette: bool = typer.Option(True, "--silhouette/--no-silhouette", help="Keep the surface inside the cone of the detector's matte and reach out to its outline (no surface where the photo shows background; on by default; --no-silhouette leaves the network's own outline)."),
     albedo: str = typer.Option("photo", "--albedo", help="photo: the seen side de-lit from the full-resolution photo (I / s(n, l)), the network's colour-matched albedo elsewhere; network: the albedo field alone."),
     precision: str = typer.Option("auto", "--precision", help="Arithmetic of the meshing's network queries: auto (bfloat16 where the CPU multiplies it natively, else fp32), fp32 or bf16. Normals and colours are always fp32."),
     fov: Optional[float] = typer.Option(None, "--fov", help="With --all: the group photo's vertical field of view in degrees "
