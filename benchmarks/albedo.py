@@ -75,6 +75,8 @@ def main() -> None:
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--resolution", type=int, default=256)
     ap.add_argument("--body", default="fit", choices=("fit", "true"))
+    ap.add_argument("--silhouette", action="store_true",
+                    help="reconstruct inside the true mask's cone, inflated to its outline (reconstruct's default for photos)")
     ap.add_argument("--out", default="eval/albedo")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a PhotoAlbedoConfig field (tuning)")
@@ -99,8 +101,10 @@ def main() -> None:
     for i, f in enumerate(files):
         ex = load_example(f)
         t = time.perf_counter()
-        rec = cached_reconstruction(out / "cache" / f"{ex.name}-r{args.resolution}-{args.body}.npz",
-                                    lambda: reconstruct_example(model, ex, args.resolution, args.body))
+        tag = "-silhouette" if args.silhouette else ""
+        rec = cached_reconstruction(out / "cache" / f"{ex.name}-r{args.resolution}-{args.body}{tag}.npz",
+                                    lambda: reconstruct_example(model, ex, args.resolution, args.body,
+                                                                silhouette=args.silhouette))
         t_rec = time.perf_counter() - t
         t = time.perf_counter()
         with np.load(f) as z:
@@ -143,7 +147,7 @@ def main() -> None:
                         "formula_*": "diagnostic: I / s with the true light at the true normals (the de-lighting formula alone)"}}
     (out / "results.json").write_text(json.dumps(record, indent=1, default=float))
     lines = [f"# Albedo: photo vs network ({len(rows)} examples of {args.data}, stride {args.stride}, "
-             f"{Path(ck).name}, body {args.body})", "",
+             f"{Path(ck).name}, body {args.body}{', silhouette bound' if args.silhouette else ''})", "",
              "| albedo | front PSNR (seen) | front SSIM (seen) | back PSNR | back SSIM | back PSNR (both seen) | front PSNR (union, vertex) |",
              "|---|---|---|---|---|---|---|"]
     for src in SOURCES:

@@ -25,8 +25,11 @@ from ..config import MeshConfig
 from . import metrics as M
 
 
-def reconstruct_example(model, ex, resolution: int = 256, body: str = "fit", device="cpu", reconstruct=None):
-    """The :class:`~phorhum_cli.pipeline.Reconstruction` of ``ex`` (runner.Example), as the runner makes it."""
+def reconstruct_example(model, ex, resolution: int = 256, body: str = "fit", device="cpu", reconstruct=None,
+                        silhouette: bool = False):
+    """The :class:`~phorhum_cli.pipeline.Reconstruction` of ``ex`` (runner.Example), as the runner makes it.
+    ``silhouette``: kept inside the true mask's cone and inflated to its outline, as ``reconstruct``
+    does with a photo's matte by default (``MeshConfig.silhouette``)."""
     from ..pipeline import reconstruct_image
     from .runner import example_body
 
@@ -44,7 +47,9 @@ def reconstruct_example(model, ex, resolution: int = 256, body: str = "fit", dev
             from ..io.checkpoints import BODY_FREE_WEIGHTS, load_model
 
             model = load_model(BODY_FREE_WEIGHTS, device)
-    return run(model, net_in, MeshConfig(resolution=resolution), device, **kw)
+    if silhouette and getattr(getattr(model, "cfg", None), "input_matte", False):
+        kw["silhouette"] = ex.mask.astype(np.float32)
+    return run(model, net_in, MeshConfig(resolution=resolution, silhouette=silhouette), device, **kw)
 
 
 def score_albedo(rec, ex, cfg=None, true_sh9: np.ndarray | None = None,
