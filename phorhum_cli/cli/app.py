@@ -45,15 +45,19 @@ def main() -> None:
     Usage errors (unknown option, missing argument) are Typer's own: usage text, exit code 2.
     """
     from phorhum_cli.errors import PhorhumError
+    from phorhum_cli.io.images import forget_created_dirs, remove_created_dirs
     from phorhum_cli.io.memory import keep_freed_memory
 
     keep_freed_memory()  # before any command's work: the fit and detection allocate too
+    forget_created_dirs()
     try:
         app()
     except PhorhumError as exc:
+        remove_created_dirs()  # no empty output folder left behind by a command that failed
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)
     except KeyboardInterrupt:
+        remove_created_dirs()
         typer.echo("interrupted", err=True)
         sys.exit(130)
 

@@ -49,10 +49,16 @@ def bake(
         if source.is_dir():
             dev = resolve_device(device)
             if out is not None and Path(out).resolve() != source.resolve():
+                from phorhum_cli.errors import OutputError
+                from phorhum_cli.texture.bake import read_result_dir
+
+                read_result_dir(source)  # refuse a folder that is not a result before copying it
+                if source.resolve() in Path(out).resolve().parents:
+                    raise OutputError(f"-o {out} lies inside {source}, which would be copied into itself; "
+                                      "choose an --out outside it")
                 out = check_writable_dir(out)
                 target = out / source.name
                 if target.exists():
-                    from phorhum_cli.errors import OutputError
                     raise OutputError(f"{target} already exists; choose another --out")
                 shutil.copytree(source, target)
                 try:

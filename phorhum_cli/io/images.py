@@ -84,19 +84,44 @@ def refuse_existing(paths, hint: str = "pass --overwrite or choose another -o") 
         raise OutputError(f"{there[0]} already exists; {hint}")
 
 
+_CREATED_DIRS: list[Path] = []
+"""Folders :func:`check_writable_dir` created in this process, outermost first, so that a command
+that fails afterwards leaves none of them behind empty (:func:`remove_created_dirs`)."""
+
+
 def check_writable_dir(path: str | Path) -> Path:
-    """Create ``path`` if needed and check it can be written; raise OutputError otherwise."""
+    """Create ``path`` if needed and check it can be written; raise OutputError otherwise.
+    Folders it creates are remembered for :func:`remove_created_dirs`."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputError(f"output {path} exists and is not a directory; choose another --out")
+    missing = [p for p in [path, *path.parents] if not p.exists()][::-1]  # outermost first
     try:
         path.mkdir(parents=True, exist_ok=True)
+        _CREATED_DIRS.extend(p.absolute() for p in missing)
         fd, probe = tempfile.mkstemp(prefix=".phorhum-probe-", dir=path)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
         raise OutputError(f"cannot write to output directory {path} ({exc.strerror}); choose another --out") from None
     return path
+
+
+def forget_created_dirs() -> None:
+    """Start a new command: the folders created before it are no longer its to remove."""
+    _CREATED_DIRS.clear()
+
+
+def remove_created_dirs() -> None:
+    """Remove the folders :func:`check_writable_dir` created that are still empty, innermost
+    first: a command that failed leaves no empty output folder behind (one a user already had
+    is never touched)."""
+    while _CREATED_DIRS:
+        p = _CREATED_DIRS.pop()
+        try:
+            p.rmdir()  # only an empty folder goes
+        except OSError:
+            pass
 
 
 def save_png(path: str | Path, image: np.ndarray) -> None:

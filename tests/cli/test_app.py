@@ -43,3 +43,42 @@ def test_main_in_process_raises_system_exit(monkeypatch):
     with pytest.raises(SystemExit) as exc:
         main()
     assert exc.value.code == 2
+
+
+def _main_exit_code(monkeypatch, *argv: str) -> int:
+    monkeypatch.setattr(sys, "argv", ["phorhum", *argv])
+    with pytest.raises(SystemExit) as exc:
+        main()
+    return exc.value.code
+
+
+def test_a_failed_command_leaves_no_empty_output_folder(monkeypatch, tmp_path, capsys):
+    """`fit` creates its -o folder before it reads the photos: when a photo is not an image the
+    command exits 2 with one line and the folders it created are gone; one the user had stays."""
+    bad = tmp_path / "not-an-image.jpg"
+    bad.write_text("hello")
+    assert _main_exit_code(monkeypatch, "fit", str(bad), "-o", str(tmp_path / "new" / "deeper")) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "not a readable image" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "new").exists()
+    (tmp_path / "mine").mkdir()
+    assert _main_exit_code(monkeypatch, "fit", str(bad), "-o", str(tmp_path / "mine")) == 2
+    assert (tmp_path / "mine").is_dir()
+
+
+def test_bake_refuses_a_folder_that_is_no_result_and_an_out_inside_the_source(monkeypatch, tmp_path, capsys):
+    """bake -o copies the result folder first: a folder that is not a result, or an -o inside the
+    folder (which would copy it into itself until the path is too long), exit 2 before any copy."""
+    src = tmp_path / "photos"
+    src.mkdir()
+    (src / "a.txt").write_text("not a result")
+    assert _main_exit_code(monkeypatch, "bake", str(src), "-o", str(tmp_path / "baked")) == 2
+    assert "not a phorhum result directory" in capsys.readouterr().err
+    assert not (tmp_path / "baked").exists()
+    (src / "result.json").write_text("{}")
+    np = pytest.importorskip("numpy")
+    np.savez(src / "surface.npz", vertices=np.zeros((3, 3), np.float32), faces=np.zeros((1, 3), np.int64))
+    assert _main_exit_code(monkeypatch, "bake", str(src), "-o", str(src / "baked")) == 2
+    err = capsys.readouterr().err.strip()
+    assert "inside" in err and len(err.splitlines()) == 1
+    assert sorted(p.name for p in src.iterdir()) == ["a.txt", "result.json", "surface.npz"]
