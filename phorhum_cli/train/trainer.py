@@ -116,20 +116,6 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
         if saved is not None and saved[0] != model_cfg:
             raise ConfigError(f"--resume: {out} was trained with model preset {saved[0].name!r}; "
                               "pass the same --config (or use saved_configs(RUN))")
-    if dist_info.main:
-        check_run_folder(out, resume)
-        out.mkdir(parents=True, exist_ok=True)
-        # atomically: with --resume the other ranks read this file while rank 0 rewrites it
-        # (a plain write_text let rank 1 read it empty: "config.json is corrupt")
-        import os
-
-        from ..io.atomic import mkstemp
-
-        fd, tmp = mkstemp(prefix=".config.", suffix=".json", dir=out)
-        with os.fdopen(fd, "w") as fh:
-            fh.write(json.dumps({"model": json.loads(model_cfg.to_json()), "train": json.loads(cfg.to_json())},
-                                indent=2))
-        os.replace(tmp, out / "config.json")
 
     # Same seed on every rank: identical initial weights (DDP also broadcasts rank 0's).
     torch.manual_seed(cfg.seed)
@@ -161,6 +147,29 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
         model = build_model(model_cfg)
     model.to(device)
 
+    perceptual = None  # (the weights, --init and --vgg-weights, are read before the run folder is made)
+    if vgg_weights is not None and cfg.use_rendering and cfg.w_vgg > 0:
+        from .losses import VGGLoss
+
+        perceptual = VGGLoss(Path(vgg_weights)).to(device)
+    if dist_info.main:
+        check_run_folder(out, resume)
+        from .data import list_examples
+
+        list_examples(data)  # a folder that is no dataset is refused before the run folder is made
+        out.mkdir(parents=True, exist_ok=True)
+        # atomically: with --resume the other ranks read this file while rank 0 rewrites it
+        # (a plain write_text let rank 1 read it empty: "config.json is corrupt")
+        import os
+
+        from ..io.atomic import mkstemp
+
+        fd, tmp = mkstemp(prefix=".config.", suffix=".json", dir=out)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(json.dumps({"model": json.loads(model_cfg.to_json()), "train": json.loads(cfg.to_json())},
+                                indent=2))
+        os.replace(tmp, out / "config.json")
+
     if cfg.train_only:
         prefixes = tuple(p.strip() for p in cfg.train_only.split(",") if p.strip())
         for name, p in model.named_parameters():
@@ -179,11 +188,6 @@ def train(data: Path, out: Path, model_cfg: ModelConfig, cfg: TrainConfig, devic
     elif resume:
         log.warning("--resume: %s has no state.safetensors yet; starting at step 0", out)
 
-    perceptual = None
-    if vgg_weights is not None and cfg.use_rendering and cfg.w_vgg > 0:
-        from .losses import VGGLoss
-
-        perceptual = VGGLoss(Path(vgg_weights)).to(device)
     if dist_info.main and cfg.use_rendering and cfg.w_vgg > 0:
         log.info("perceptual loss: %s", f"VGG16 from {vgg_weights}" if perceptual is not None
                  else "1 - SSIM (no --vgg-weights given)")

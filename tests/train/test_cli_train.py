@@ -38,6 +38,7 @@ def test_train_command_runs_and_resumes(sphere_data, tmp_path):
 def test_train_command_rejects_bad_arguments(sphere_data, tmp_path):
     r = run("train", "--data", tmp_path, "--out", tmp_path / "x", "--config", "tiny")
     assert r.returncode == 2 and "dataset.json" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x").exists()  # no run folder (it held a config.json) for a run that never started
     r = run("train", "--data", sphere_data, "--out", tmp_path / "y", "--config", "huge")
     assert r.returncode == 2 and "preset" in r.stderr
     r = run("train", "--data", sphere_data, "--out", tmp_path / "z", "--config", "tiny", "--batch-size", "0")
@@ -50,3 +51,6 @@ def test_train_command_rejects_bad_arguments(sphere_data, tmp_path):
     bad.write_bytes(b"not weights")
     r = run("train", "--data", sphere_data, "--out", tmp_path / "w", "--config", "tiny", "--vgg-weights", bad)
     assert r.returncode == 2 and "safetensors" in r.stderr
+    r = run("train", "--data", sphere_data, "--out", tmp_path / "t", "--config", "tiny", "--init", bad)
+    assert r.returncode == 2 and "safetensors" in r.stderr and "Traceback" not in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["vgg.pth"]  # no run folder from any refused run
