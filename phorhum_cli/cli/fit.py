@@ -62,6 +62,7 @@ def _fit(images, out_root, device, overwrite, early) -> None:
     table = Table(title="phorhum fit")
     for col in ("image", "facing", "keypoint residual px", "converged", "seconds", "output"):
         table.add_column(col)
+    written = []
     for image in images:
         img = load_image(image)
         with progress_callback() as cb:
@@ -77,7 +78,10 @@ def _fit(images, out_root, device, overwrite, early) -> None:
                           "is guessed, not seen")
         table.add_row(str(image), f.facing, f"{f.mean_residual_px:.1f}", "yes" if f.converged else "no",
                       f"{sum(pf.seconds.values()):.1f}", str(folder))
+        written.append(folder)
     console.print(table)
+    for d in written:  # whole, on one line: an 80-column table cuts long paths short
+        console.print(f"result: {d}", soft_wrap=True, highlight=False)
 
 
 def fit_dataset(

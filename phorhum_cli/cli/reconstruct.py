@@ -92,6 +92,7 @@ def _reconstruct(images, out, resolution, checkpoint, device, fmt, detect, textu
                               str(Path(grp["out_dir"]).parent / p["result"]))
         console.print(table)
         return
+    written = []
     for image in images:
         with progress_callback() as cb:
             rec = run(image, out, checkpoint=checkpoint, resolution=resolution, device=device, fmt=fmt,
@@ -102,4 +103,7 @@ def _reconstruct(images, out, resolution, checkpoint, device, fmt, detect, textu
         table.add_row(str(image), f"{st['vertices']:,}", f"{st['faces']:,}",
                       f"{st['queries']:,} ({100 * st['query_fraction']:.1f} %)",
                       f"{sum(tm.values()):.1f}", rec["out_dir"])
+        written.append(rec["out_dir"])
     console.print(table)
+    for d in written:  # whole, on one line: an 80-column table cuts long paths short
+        console.print(f"result: {d}", soft_wrap=True, highlight=False)

@@ -39,9 +39,13 @@ def rig(
     table = Table(title="phorhum rig")
     for col in ("result", "vertices", "matched", "seconds", "output"):
         table.add_column(col)
+    written = []
     for r in results:
         path, av = rig_result_dir(r, overwrite=overwrite, body=body)
         s = av.stats
         table.add_row(str(r), f"{s['vertices']:,}", f"{100 * s['matched_fraction']:.0f} %",
                       f"{s['rig_seconds'] + s.get('refine_seconds', 0):.1f}", str(path))
+        written.append(path)
     console.print(table)
+    for p in written:  # whole, on one line: an 80-column table cuts long paths short
+        console.print(f"avatar: {p}", soft_wrap=True, highlight=False)

@@ -33,6 +33,7 @@ def test_fit_writes_body_files(fitted):
     assert r.stdout == ""  # tables and progress go to stderr; nothing (no Warp banner) on stdout
     d = out / "pifu_ryota"
     assert sorted(p.name for p in d.iterdir()) == ["body.glb", "body.json", "body_overlay.png"]
+    assert f"result: {d}" in r.stderr.splitlines()  # the whole path, whatever the table's width
     rec = json.loads((d / "body.json").read_text())
     assert rec["format"] == "phorhum-body/1" and rec["converged"] is True and rec["facing"] == "camera"
     assert set(rec["phenotype"]) == {"gender", "age", "muscle", "weight", "height", "proportions"}

@@ -51,6 +51,8 @@ def test_reconstruct_writes_readable_files(tmp_path, tiny_checkpoint, person_ima
     assert rec["stats"]["precision"] == ("bf16" if bf16_native() else "fp32")  # --precision auto
     # no temporary leftovers beside the result
     assert sorted(p.name for p in tmp_path.iterdir()) == ["person"]
+    # the whole output path on a line of its own (the 80-column table cuts it short)
+    assert f"result: {out}" in r.stderr.splitlines()
 
 
 def test_existing_result_is_not_overwritten(tmp_path, tiny_checkpoint, person_image):

@@ -55,6 +55,7 @@ def test_rig_writes_a_skinned_avatar(result):
     d, up = result
     r = run("rig", d)
     assert r.returncode == 0, r.stderr
+    assert f"avatar: {d / 'avatar.glb'}" in r.stderr.splitlines()  # the whole path, whatever the table's width
     g = pygltflib.GLTF2().load(str(d / "avatar.glb"))
     assert len(g.skins[0].joints) == 104 and g.nodes[g.skins[0].joints[0]].name == "root"
     assert trimesh.load(d / "avatar.glb", force="mesh").vertices.shape == up.shape
