@@ -71,3 +71,10 @@ def exposure_line(record: dict) -> str:
     else:
         how = "exposure x1.00"
     return f"light: read from {where}; {how}"
+
+
+def print_paths(label: str, paths) -> None:
+    """Print each path whole on a line of its own (``label: path``), after a summary table: an
+    80-column table cuts long paths short, and a user needs to see where the results went."""
+    for p in paths:
+        console.print(f"{label}: {p}", soft_wrap=True, highlight=False)

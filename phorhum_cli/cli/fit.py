@@ -55,7 +55,7 @@ def _fit(images, out_root, device, overwrite, early) -> None:
     from ..body.photo import fit_photo, save_fit, unseen_parts
     from ..io.checkpoints import resolve_device
     from ..io.images import load_image
-    from .common import console, progress_callback
+    from .common import console, print_paths, progress_callback
 
     dev = resolve_device(device)
     body = get_body(dev)
@@ -80,8 +80,7 @@ def _fit(images, out_root, device, overwrite, early) -> None:
                       f"{sum(pf.seconds.values()):.1f}", str(folder))
         written.append(folder)
     console.print(table)
-    for d in written:  # whole, on one line: an 80-column table cuts long paths short
-        console.print(f"result: {d}", soft_wrap=True, highlight=False)
+    print_paths("result", written)
 
 
 def fit_dataset(

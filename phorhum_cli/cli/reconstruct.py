@@ -58,7 +58,7 @@ def _reconstruct(images, out, resolution, checkpoint, device, fmt, detect, textu
 
     from ..io.checkpoints import load_model, resolve_device
     from ..pipeline import reconstruct as run
-    from .common import console, progress_callback
+    from .common import console, print_paths, progress_callback
 
     from ..texture.photo_albedo import check_source
 
@@ -105,5 +105,4 @@ def _reconstruct(images, out, resolution, checkpoint, device, fmt, detect, textu
                       f"{sum(tm.values()):.1f}", rec["out_dir"])
         written.append(rec["out_dir"])
     console.print(table)
-    for d in written:  # whole, on one line: an 80-column table cuts long paths short
-        console.print(f"result: {d}", soft_wrap=True, highlight=False)
+    print_paths("result", written)

@@ -29,7 +29,7 @@ def rig(
     from ..body.model import get_body
     from ..errors import OutputError
     from ..texture.bake import read_result_dir
-    from .common import console
+    from .common import console, print_paths
 
     for r in results:  # refuse before any work
         read_result_dir(r)
@@ -47,5 +47,4 @@ def rig(
                       f"{s['rig_seconds'] + s.get('refine_seconds', 0):.1f}", str(path))
         written.append(path)
     console.print(table)
-    for p in written:  # whole, on one line: an 80-column table cuts long paths short
-        console.print(f"avatar: {p}", soft_wrap=True, highlight=False)
+    print_paths("avatar", written)

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from phorhum_cli.cli.app import FAST_EXIT, main
@@ -76,7 +77,6 @@ def test_bake_refuses_a_folder_that_is_no_result_and_an_out_inside_the_source(mo
     assert "not a phorhum result directory" in capsys.readouterr().err
     assert not (tmp_path / "baked").exists()
     (src / "result.json").write_text("{}")
-    np = pytest.importorskip("numpy")
     np.savez(src / "surface.npz", vertices=np.zeros((3, 3), np.float32), faces=np.zeros((1, 3), np.int64))
     assert _main_exit_code(monkeypatch, "bake", str(src), "-o", str(src / "baked")) == 2
     err = capsys.readouterr().err.strip()
