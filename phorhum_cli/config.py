@@ -104,6 +104,13 @@ class ModelConfig:
     body point faces away from the camera (:func:`phorhum_cli.model.fields.back_weight`), so the
     fin grown behind a forearm goes while a hand reaching toward the camera, or an object held in
     front of the body or beside it, keeps the full ``body_residual``."""
+    body_blend: float = 0.0
+    """Prior ``body``: where a point is within this many metres as near to a second body part as
+    to its nearest (under an arm, between the legs), f is evaluated with the body features of
+    both parts' nearest points and blended (half and half where they are equally near, the
+    nearest part's alone from this margin on), so the SDF does not jump where the nearest body
+    point jumps from one part to the other (:meth:`phorhum_cli.body.field.BodySDF.features_pair`).
+    0: off (f sees the nearest point alone, as in training)."""
     input_matte: bool = True
     """The network sees the person on a white background: training replaces the render's
     background using its mask, and ``reconstruct`` mattes the photo with the detector's
@@ -117,6 +124,7 @@ class ModelConfig:
                "dec_channels may have at most len(enc_channels) - 1 layers")
         _check(self.mlp_depth >= 2, "mlp_depth must be >= 2")
         _check(self.illum_dim > 0 and self.feature_dim > 0, "illum_dim and feature_dim must be > 0")
+        _check(self.body_blend >= 0, f"body_blend must be >= 0, got {self.body_blend}")
         _check(self.body_residual > 0 and 0 <= self.body_carve <= self.body_residual,
                f"body_carve {self.body_carve} must lie in [0, body_residual = {self.body_residual}]")
         _check(0 <= self.body_residual_arms <= self.body_residual,

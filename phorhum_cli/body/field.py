@@ -85,7 +85,74 @@ def _kernel_locked():
                 sign[tid] = 1.0
                 hit[tid] = 0
 
-        _K.update(wp=wp, closest_attributes=closest_attributes)
+        @wp.func
+        def _attr(faces: wp.array(dtype=wp.int32), base: int, u: float, v: float, a: wp.array(dtype=wp.vec3)):
+            w2 = wp.float32(1.0) - u - v  # (wp named here puts it in the function's closure, which
+            # Warp reads the string annotations of this module's `from __future__ import annotations` in)
+            return u * a[faces[base]] + v * a[faces[base + 1]] + w2 * a[faces[base + 2]]
+
+        @wp.kernel
+        def two_nearest_parts(meshes: wp.array(dtype=wp.uint64), offsets: wp.array(dtype=wp.int32),
+                              faces: wp.array(dtype=wp.int32), verts: wp.array(dtype=wp.vec3),
+                              normals: wp.array(dtype=wp.vec3), canonical: wp.array(dtype=wp.vec3),
+                              pts: wp.array(dtype=wp.vec3), radius: wp.array(dtype=wp.float32),
+                              c_out: wp.array2d(dtype=wp.vec3), n_out: wp.array2d(dtype=wp.vec3),
+                              r_out: wp.array2d(dtype=wp.vec3), d_out: wp.array2d(dtype=wp.float32)):
+            # the closest points of the two nearest body parts (meshes over the body's vertices,
+            # each with its own faces: faces[3 * offsets[k]:] for part k) within radius[tid],
+            # unsigned; slot 0 the nearest part, slot 1 the second, d 1e9 where there is none
+            tid = wp.tid()
+            p = pts[tid]
+            d0 = float(1.0e9)
+            d1 = float(1.0e9)
+            b0 = int(-1)
+            b1 = int(-1)
+            u0 = float(0.0)
+            v0 = float(0.0)
+            u1 = float(0.0)
+            v1 = float(0.0)
+            for k in range(meshes.shape[0]):
+                q = wp.mesh_query_point_no_sign(meshes[k], p, radius[tid])
+                if q.result:
+                    base = 3 * (offsets[k] + q.face)
+                    c = _attr(faces, base, q.u, q.v, verts)
+                    d = wp.length(p - c)
+                    if d < d0:
+                        d1 = d0
+                        b1 = b0
+                        u1 = u0
+                        v1 = v0
+                        d0 = d
+                        b0 = base
+                        u0 = q.u
+                        v0 = q.v
+                    elif d < d1:
+                        d1 = d
+                        b1 = base
+                        u1 = q.u
+                        v1 = q.v
+            if b0 >= 0:
+                c_out[0, tid] = _attr(faces, b0, u0, v0, verts)
+                nrm = _attr(faces, b0, u0, v0, normals)
+                n_out[0, tid] = nrm / wp.max(wp.length(nrm), 1.0e-9)
+                r_out[0, tid] = _attr(faces, b0, u0, v0, canonical)
+            else:
+                c_out[0, tid] = p
+                n_out[0, tid] = wp.vec3(0.0, 0.0, 0.0)
+                r_out[0, tid] = wp.vec3(0.0, 0.0, 0.0)
+            d_out[0, tid] = d0
+            if b1 >= 0:
+                c_out[1, tid] = _attr(faces, b1, u1, v1, verts)
+                nrm1 = _attr(faces, b1, u1, v1, normals)
+                n_out[1, tid] = nrm1 / wp.max(wp.length(nrm1), 1.0e-9)
+                r_out[1, tid] = _attr(faces, b1, u1, v1, canonical)
+            else:
+                c_out[1, tid] = p
+                n_out[1, tid] = wp.vec3(0.0, 0.0, 0.0)
+                r_out[1, tid] = wp.vec3(0.0, 0.0, 0.0)
+            d_out[1, tid] = d1
+
+        _K.update(wp=wp, closest_attributes=closest_attributes, two_nearest_parts=two_nearest_parts)
     return _K
 
 
@@ -121,6 +188,68 @@ class BodySDF:
         self._n = wp.array(self.normals, dtype=wp.vec3)
         self._r = wp.array(self.canonical, dtype=wp.vec3)
         self.mesh = wp.Mesh(points=self._v, indices=self._f)
+        self._parts: list = []
+
+    def set_parts(self, face_part: np.ndarray) -> None:
+        """Label every face (F,) int with its body part (:func:`part_of_faces`), so that
+        :meth:`other_part` can find the nearest point on another part than the nearest one."""
+        wp = _kernel()["wp"]
+        face_part = np.asarray(face_part).reshape(-1)
+        if len(face_part) != len(self.faces):
+            raise ValueError(f"{len(face_part)} part labels for {len(self.faces)} faces")
+        self._parts = []  # (faces (wp), mesh) per part, kept alive for the meshes
+        order, offsets = [], [0]
+        for k in np.unique(face_part):
+            f = np.flatnonzero(face_part == k)
+            order.append(f)
+            offsets.append(offsets[-1] + len(f))
+            fa = wp.array(np.ascontiguousarray(self.faces[f]).ravel(), dtype=wp.int32)
+            self._parts.append((fa, wp.Mesh(points=self._v, indices=fa)))
+        self._part_faces = wp.array(np.ascontiguousarray(self.faces[np.concatenate(order)]).ravel(), dtype=wp.int32)
+        self._part_offsets = wp.array(np.asarray(offsets[:-1], np.int32), dtype=wp.int32)
+        self._part_meshes = wp.array(np.array([m.id for _, m in self._parts], np.uint64), dtype=wp.uint64)
+
+    @property
+    def has_parts(self) -> bool:
+        """Whether :meth:`set_parts` gave it two parts or more."""
+        return len(self._parts) > 1
+
+    def other_part(self, points: np.ndarray, near: np.ndarray, within: float, both: bool = False
+                   ) -> tuple[np.ndarray, ...]:
+        """The nearest point on the second-nearest body part, for points (N, 3) whose distance to
+        the body is ``near`` (N,): -> (closest point, normal, canonical (N, 3), distance (N,)), the
+        distance 1e9 (and the point's own position) where no other part lies within ``near +
+        within``. Between two parts (under an arm, between the legs) the body's nearest point jumps
+        from one to the other; this is the point on the other side of that jump. ``both``: the
+        same four for the nearest part first, then these (where two parts are exactly as near,
+        the body's own nearest point may lie on either: these two always lie on different parts)."""
+        k = _kernel()
+        wp = k["wp"]
+        p = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
+        radius = (np.abs(np.asarray(near, np.float32).reshape(-1)) + np.float32(within)).astype(np.float32)
+        if len(p) == 0 or len(self._parts) < 2:
+            z = np.zeros((len(p), 3), np.float32)
+            none = (p.copy(), z, z.copy(), np.full(len(p), 1e9, np.float32))
+            return (*none, *none) if both else none
+
+        def run(chunk: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, ...]:
+            q, rad = chunk
+            m = len(q)
+            out = [wp.empty((2, m), dtype=wp.vec3) for _ in range(3)]
+            dist = wp.empty((2, m), dtype=wp.float32)
+            wp.launch(k["two_nearest_parts"], dim=m,
+                      inputs=[self._part_meshes, self._part_offsets, self._part_faces, self._v, self._n, self._r,
+                              wp.array(q, dtype=wp.vec3), wp.array(rad, dtype=wp.float32), *out, dist])
+            return (*(o.numpy() for o in out), dist.numpy())
+
+        threads = min(torch.get_num_threads(), len(p) // PARALLEL_MIN_POINTS)
+        if threads < 2:
+            c, n, r, d = run((p, radius))
+        else:
+            parts = list(_pool(threads).map(run, zip(np.array_split(p, threads), np.array_split(radius, threads))))
+            c, n, r, d = (np.concatenate([x[i] for x in parts], axis=1) for i in range(4))
+        second = (c[1], n[1], r[1], d[1])
+        return (c[0], n[0], r[0], d[0], *second) if both else second
 
     def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """points (N, 3) -> (closest point (N, 3), normal (N, 3), canonical (N, 3), sign (N,),
@@ -179,7 +308,35 @@ class BodySDF:
 
     def features(self, points: torch.Tensor) -> torch.Tensor:
         """Body features at points (N, 3) -> (N, 7): [d, n, r]; d is differentiable in points."""
+        return self._features(points, *self.closest(points.detach().cpu().numpy()))
+
+    def features_pair(self, points: torch.Tensor, blend: float
+                      ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """Body features at points (N, 3) of the nearest body point, as :meth:`features`, and of
+        the nearest point on the second-nearest part where that is within ``blend`` metres of
+        as near (:meth:`other_part`): -> (features (N, 7), other (M, 7) or None, index (M,) of the
+        points that have one, long). The other's ``d`` carries the body's sign at the point and
+        the distance to that other point (differentiable in points)."""
         c, nrm, can, s, hit = self.closest(points.detach().cpu().numpy())
+        feats = self._features(points, c, nrm, can, s, hit)
+        if blend <= 0 or not self.has_parts:
+            return feats, None, None
+        near = feats[:, 0].detach().abs().cpu().numpy()
+        pts = points.detach().cpu().numpy()
+        c1, n1, r1, _, c2, n2, r2, d2 = self.other_part(pts, near, blend, both=True)
+        sel = np.flatnonzero(hit & (d2 < 1e8))
+        if len(sel) == 0:
+            return feats, None, None
+        idx = torch.from_numpy(sel).to(points.device)
+        # there, the nearest point as the nearest part has it (the same point but where two parts
+        # are exactly as near), so that the two sets of features always come from two parts
+        first = self._features(points[idx], c1[sel], n1[sel], r1[sel], s[sel], hit[sel])
+        feats = feats.index_put((idx,), first)
+        other = self._features(points[idx], c2[sel], n2[sel], r2[sel], s[sel], hit[sel])
+        return feats, other, idx
+
+    def _features(self, points: torch.Tensor, c: np.ndarray, nrm: np.ndarray, can: np.ndarray, s: np.ndarray,
+                  hit: np.ndarray) -> torch.Tensor:
         dev, dt = points.device, points.dtype
         c_t = torch.from_numpy(c).to(dev, dt)
         s_t = torch.from_numpy(s).to(dev, dt)
@@ -210,8 +367,35 @@ def body_sdf(body, params, depth_normalise: bool = True) -> BodySDF:
         if z > 0.5:
             v = v * (camera.SUBJECT_DISTANCE / z)
     out = BodySDF(v, body.faces, canonical_coordinates(body))
+    out.set_parts(part_of_faces(body))
     out.forward = np.asarray(params.forward, np.float64)
     return out
+
+
+PARTS = ("torso", "arm.L", "arm.R", "leg.L", "leg.R")
+"""Body parts of :func:`part_of_faces`: head, neck, spine, pelvis, clavicles and shoulders make the torso."""
+_ARM = ("upperarm", "lowerarm", "wrist", "finger", "metacarpal")
+_LEG = ("upperleg", "lowerleg", "foot", "toe")
+
+
+def part_of_bone(name: str) -> int:
+    """Index into :data:`PARTS` of an Anny bone name."""
+    side = 1 if name.endswith(".L") else 2 if name.endswith(".R") else 0
+    if side and name.startswith(_ARM):
+        return side
+    if side and name.startswith(_LEG):
+        return side + 2
+    return 0
+
+
+def part_of_faces(body) -> np.ndarray:
+    """(F,) int: the body part (:data:`PARTS`) of each face of the Anny body, the part of the bone
+    that moves most of its first vertex (Anny's skinning weights; cached on ``body``)."""
+    if getattr(body, "_face_part", None) is None:
+        bone_part = np.array([part_of_bone(b) for b in body.bone_labels])
+        vertex_part = bone_part[body.lbs_dense.argmax(1).cpu().numpy()]
+        body._face_part = vertex_part[np.asarray(body.faces)[:, 0]]
+    return body._face_part
 
 
 def prepare(device: str | torch.device = "cpu") -> None:

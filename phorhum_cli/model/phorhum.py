@@ -85,8 +85,42 @@ class Phorhum(nn.Module):
 
                 raise ConfigError("this network reconstructs around a fitted body (prior 'body'): "
                                   "give it one (phorhum reconstruct fits it; Encoding.body)")
+            if self.cfg.body_blend > 0:
+                return self._query_blended(enc, points, z, x)
             body = torch.cat([enc.body[b].features(points[b]) for b in range(B)])  # (BN, 7)
         sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center, body)
+        return sdf.view(B, N), albedo.view(B, N, 3)
+
+    def _query_blended(self, enc: Encoding, points: torch.Tensor, z: torch.Tensor, x: torch.Tensor
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`_query` with ``cfg.body_blend``: f evaluated a second time, with the features of
+        the second-nearest body part, wherever that part is nearly as near, and blended with
+        weight 0.5 (1 - smoothstep(t / body_blend)), t the difference of the two distances: 0.5
+        where they are equal, so the blend is the same seen from either part, and 0 from t =
+        body_blend on. z (BN, C), x (BN, 3) -> sdf (B, N), albedo (B, N, 3)."""
+        B, N, _ = points.shape
+        tau = float(self.cfg.body_blend)
+        feats, others, index = [], [], []
+        for b in range(B):
+            f, o, i = enc.body[b].features_pair(points[b], tau)
+            feats.append(f)
+            if o is not None:
+                others.append(o)
+                index.append(i + b * N)
+        body = torch.cat(feats)
+        xn = camera.normalise_points(x)
+        sdf, albedo = self.field(z, xn, x, self.center, body)
+        if not others:
+            return sdf.view(B, N), albedo.view(B, N, 3)
+        other, idx = torch.cat(others), torch.cat(index)
+        sdf_o, alb_o = self.field(z[idx], xn[idx], x[idx], self.center, other)
+        t = ((other[:, 0].abs() - body[idx, 0].abs()) / tau).clamp(0.0, 1.0)
+        # the weight is held fixed in the gradient: the normal is the blend of the two fields'
+        # normals, not tilted by how fast the weight changes where the two disagree
+        w = (0.5 * (1.0 - t * t * (3.0 - 2.0 * t))).detach()  # (M,)
+        blended = (1.0 - w) * sdf[idx] + w * sdf_o
+        sdf = sdf.index_put((idx,), blended.to(sdf.dtype))
+        albedo = albedo.index_put((idx,), ((1.0 - w[:, None]) * albedo[idx] + w[:, None] * alb_o).to(albedo.dtype))
         return sdf.view(B, N), albedo.view(B, N, 3)
 
     def query_sdf(self, enc: Encoding, points: torch.Tensor) -> torch.Tensor:
