@@ -91,6 +91,24 @@ def _kernel_locked():
             # Warp reads the string annotations of this module's `from __future__ import annotations` in)
             return u * a[faces[base]] + v * a[faces[base + 1]] + w2 * a[faces[base + 2]]
 
+        @wp.func
+        def _put(slot: int, tid: int, b: int, u: float, v: float, d: float, p: wp.vec3,
+                 faces: wp.array(dtype=wp.int32), verts: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.vec3),
+                 canonical: wp.array(dtype=wp.vec3), c_out: wp.array2d(dtype=wp.vec3),
+                 n_out: wp.array2d(dtype=wp.vec3), r_out: wp.array2d(dtype=wp.vec3),
+                 d_out: wp.array2d(dtype=wp.float32)):
+            # one slot of two_nearest_parts' output: the point at face base b, barycentric (u, v)
+            if b >= 0:
+                c_out[slot, tid] = _attr(faces, b, u, v, verts)
+                nrm = _attr(faces, b, u, v, normals)
+                n_out[slot, tid] = nrm / wp.max(wp.length(nrm), 1.0e-9)
+                r_out[slot, tid] = _attr(faces, b, u, v, canonical)
+            else:
+                c_out[slot, tid] = p
+                n_out[slot, tid] = wp.vec3(0.0, 0.0, 0.0)
+                r_out[slot, tid] = wp.vec3(0.0, 0.0, 0.0)
+            d_out[slot, tid] = d
+
         @wp.kernel
         def two_nearest_parts(meshes: wp.array(dtype=wp.uint64), offsets: wp.array(dtype=wp.int32),
                               faces: wp.array(dtype=wp.int32), verts: wp.array(dtype=wp.vec3),
@@ -131,26 +149,8 @@ def _kernel_locked():
                         b1 = base
                         u1 = q.u
                         v1 = q.v
-            if b0 >= 0:
-                c_out[0, tid] = _attr(faces, b0, u0, v0, verts)
-                nrm = _attr(faces, b0, u0, v0, normals)
-                n_out[0, tid] = nrm / wp.max(wp.length(nrm), 1.0e-9)
-                r_out[0, tid] = _attr(faces, b0, u0, v0, canonical)
-            else:
-                c_out[0, tid] = p
-                n_out[0, tid] = wp.vec3(0.0, 0.0, 0.0)
-                r_out[0, tid] = wp.vec3(0.0, 0.0, 0.0)
-            d_out[0, tid] = d0
-            if b1 >= 0:
-                c_out[1, tid] = _attr(faces, b1, u1, v1, verts)
-                nrm1 = _attr(faces, b1, u1, v1, normals)
-                n_out[1, tid] = nrm1 / wp.max(wp.length(nrm1), 1.0e-9)
-                r_out[1, tid] = _attr(faces, b1, u1, v1, canonical)
-            else:
-                c_out[1, tid] = p
-                n_out[1, tid] = wp.vec3(0.0, 0.0, 0.0)
-                r_out[1, tid] = wp.vec3(0.0, 0.0, 0.0)
-            d_out[1, tid] = d1
+            _put(0, tid, b0, u0, v0, d0, p, faces, verts, normals, canonical, c_out, n_out, r_out, d_out)
+            _put(1, tid, b1, u1, v1, d1, p, faces, verts, normals, canonical, c_out, n_out, r_out, d_out)
 
         _K.update(wp=wp, closest_attributes=closest_attributes, two_nearest_parts=two_nearest_parts)
     return _K
