@@ -91,7 +91,13 @@ def main() -> None:
     over = {}
     for kv in args.set:
         k, v = kv.split("=", 1)
-        over[k] = type(getattr(PhotoAlbedoConfig, k))(v)
+        kind = type(getattr(PhotoAlbedoConfig, k))
+        if kind is bool:  # bool("False") is True
+            if v.strip().lower() not in ("true", "false", "1", "0"):
+                sys.exit(f"--set {k}={v}: give true or false")
+            over[k] = v.strip().lower() in ("true", "1")
+        else:
+            over[k] = kind(v)
     cfg = PhotoAlbedoConfig(**over)
     files = list_examples(args.data)[::args.stride][:args.limit]
     model = load_model(args.checkpoint, "cpu")
