@@ -16,7 +16,8 @@ at a previous version, measured in one run; prints Markdown tables (see README).
    floaters, colour, previews, photo albedo, light fit, avatar rig, bake, the rest = loading and writing)
    are timed with
    ``getrusage`` (all threads): wall, user, system. The octree row also gives the SDF queries
-   and their throughput in GFLOP/s of f's MLP, beside the matmul peak of step 1. ``floaters``
+   and their throughput in GFLOP/s of f's MLP, beside the matmul peak of step 1 (f's second
+   evaluations near the body parts' seams, ``ModelConfig.body_blend``, count as MLP work). ``floaters``
    (the mesh's connected components) holds the run's first ``import trimesh``, ~0.6 s, which a
    later stage would pay otherwise; it used to count as octree time.
 
@@ -150,6 +151,7 @@ def stages(image: str, texture: bool, cli_args: list[str]) -> dict:
     stats = rec.get("stats", {})
     cfg = model.cfg
     return {"stages": acc, "queries": stats.get("queries"), "faces": stats.get("faces"),
+            "blend_queries": stats.get("blend_queries", 0),
             "flops_per_query": mlp_flops_per_point(cfg, model.field.in_dim), "module": phorhum_cli.__file__,
             "threads": torch.get_num_threads(), "peak": matmul_peak(),
             "peak_bf16": matmul_peak(dtype=torch.bfloat16), "precision": stats.get("precision", "fp32")}
@@ -311,10 +313,12 @@ def main() -> None:
     for name, _ in versions:
         s = st[name]
         q, (oct_wall, oct_user, oct_sys) = s["queries"], s["stages"]["octree"]
-        gf = s["flops_per_query"] * q / oct_wall / 1e9
-        gf_cpu = s["flops_per_query"] * q / (oct_user + oct_sys) / 1e9
+        bq = s.get("blend_queries") or 0  # f's second evaluations for the parts' blend: MLP work too
+        gf = s["flops_per_query"] * (q + bq) / oct_wall / 1e9
+        gf_cpu = s["flops_per_query"] * (q + bq) / (oct_user + oct_sys) / 1e9
         pk, pk_cpu = s["peak"]
-        print(f"- {name}: {q:,} SDF queries ({100 * q / 257 ** 3:.2f} % of 257³), {s['faces']:,} faces; octree stage "
+        blend = f" (+ {bq:,} second evaluations of f for the parts' blend, counted)" if bq else ""
+        print(f"- {name}: {q:,} SDF queries{blend} ({100 * q / 257 ** 3:.2f} % of 257³), {s['faces']:,} faces; octree stage "
               f"{gf:.1f} GFLOP/s of f's MLP = {100 * gf / pk:.0f} % of that process's matmul peak "
               f"({pk:.1f} GFLOP/s, {s['threads']} threads); per CPU second {gf_cpu:.1f} = {100 * gf_cpu / pk_cpu:.0f} % "
               f"of {pk_cpu:.1f}; the MLP in {s.get('precision', 'fp32')}, beside a bfloat16 matmul peak of "

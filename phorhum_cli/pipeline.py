@@ -134,10 +134,12 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         prior = Prior(body.distance, abs(s) * grow + inflate, abs(s) * carve, hull=hull, blend=mesh_cfg.silhouette_blend)
     bf16 = mesh_cfg.precision == "bf16" or (mesh_cfg.precision == "auto" and device.type == "cpu" and bf16_native())
     model.field.frozen_bf16 = bf16
+    blend0 = model.blend_evaluations
     try:
         mesh = extract_mesh(sdf, mesh_cfg, progress=progress, prior=prior)
     finally:
         model.field.frozen_bf16 = False
+    blend_queries = model.blend_evaluations - blend0
     mesh.vertices, mesh.faces = drop_floaters(mesh.vertices, mesh.faces, body=body)
     t2 = time.perf_counter()
     V = len(mesh.vertices)
@@ -173,7 +175,7 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
         timings={"encode_s": t1 - t0, "octree_s": t2 - t1, "colour_s": t3 - t2},
         stats={"queries": mesh.stats.queries, "dense_queries": mesh.stats.dense_queries,
                "silhouette": hull is not None, "precision": "bf16" if bf16 else "fp32",
-               "body_band_queries": mesh.stats.prior_queries,
+               "body_band_queries": mesh.stats.prior_queries, "blend_queries": blend_queries,
                "full_grid_fraction": mesh.stats.queries / (mesh_cfg.resolution + 1) ** 3,
                "query_fraction": mesh.stats.fraction, "vertices": V, "faces": int(len(mesh.faces))},
     )

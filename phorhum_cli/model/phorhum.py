@@ -42,6 +42,9 @@ class Phorhum(nn.Module):
         self.field = ImplicitField(cfg)
         self.shading = ShadingNet(cfg)
         self.illum = IlluminationHead(self.unet.bottleneck_channels, cfg)
+        self.blend_evaluations = 0
+        """Points f was evaluated at a second time for ``cfg.body_blend`` (a counter for the
+        benchmarks: each is one more pass through f's MLP; not saved)."""
         # Learnable sharpness k of sigma(k d), used by the sign loss and the ray sign test.
         self.sharpness = nn.Parameter(torch.tensor(float(cfg.init_sharpness)))
         self.register_buffer("center", torch.tensor(camera.BOX_CENTER), persistent=False)
@@ -113,6 +116,7 @@ class Phorhum(nn.Module):
         if not others:
             return sdf.view(B, N), albedo.view(B, N, 3)
         other, idx = torch.cat(others), torch.cat(index)
+        self.blend_evaluations += len(idx)
         sdf_o, alb_o = self.field(z[idx], xn[idx], x[idx], self.center, other)
         t = ((other[:, 0].abs() - body[idx, 0].abs()) / tau).clamp(0.0, 1.0)
         # the weight is held fixed in the gradient: the normal is the blend of the two fields'
