@@ -77,7 +77,7 @@ def _kernel_locked():
                 n_out[tid] = nrm / wp.max(wp.length(nrm), 1.0e-9)
                 r_out[tid] = q.u * canonical[i0] + q.v * canonical[i1] + w2 * canonical[i2]
                 sign[tid] = q.sign
-                hit[tid] = 1
+                hit[tid] = q.face + 1  # the nearest face + 1 (0: none)
             else:
                 c_out[tid] = p
                 n_out[tid] = wp.vec3(0.0, 0.0, 0.0)
@@ -208,6 +208,14 @@ class BodySDF:
         self._part_faces = wp.array(np.ascontiguousarray(self.faces[np.concatenate(order)]).ravel(), dtype=wp.int32)
         self._part_offsets = wp.array(np.asarray(offsets[:-1], np.int32), dtype=wp.int32)
         self._part_meshes = wp.array(np.array([m.id for _, m in self._parts], np.uint64), dtype=wp.uint64)
+        # per face, a lower bound of the distance from any of its points to another part: a point
+        # whose nearest body point c lies on the face, at distance d, has another part within
+        # d + blend only if that part lies within 2 d + blend of c (triangle inequality)
+        other = self.other_part(self.vertices, np.zeros(len(self.vertices), np.float32), self.max_dist)[3]
+        f = self.faces
+        edge = np.max([np.linalg.norm(self.vertices[f[:, i]] - self.vertices[f[:, (i + 1) % 3]], axis=1)
+                       for i in range(3)], axis=0)
+        self._face_reach = np.maximum(other[f].min(1) - edge, 0.0).astype(np.float32)
 
     @property
     def has_parts(self) -> bool:
@@ -255,15 +263,20 @@ class BodySDF:
         """points (N, 3) -> (closest point (N, 3), normal (N, 3), canonical (N, 3), sign (N,),
         hit (N,) bool); points beyond max_dist get their own position, a zero normal, zero
         canonical coordinates, sign +1 and hit False."""
+        return self._closest_faces(points)[:5]
+
+    def _closest_faces(self, points: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`closest`'s five and the index (N,) int of the nearest face (-1 where none)."""
         n = len(points)
         p = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
         if n == 0:
             z = np.zeros((0, 3), np.float32)
-            return z, z, z, np.zeros(0, np.float32), np.zeros(0, bool)
+            return z, z, z, np.zeros(0, np.float32), np.zeros(0, bool), np.zeros(0, np.int64)
         finite = np.isfinite(p).all(1)
         if not finite.all():  # a ray that left the volume: never hand Warp's BVH a NaN
             p = np.where(finite[:, None], p, np.float32(1e3))
-        return self._query(p)
+        c, nrm, can, sign, face1 = self._query(p)
+        return c, nrm, can, sign, face1 > 0, face1.astype(np.int64) - 1
 
     def rest_coordinates(self, points: np.ndarray) -> np.ndarray:
         """points (N, 3) -> (N, 3) float32: the rest-pose (canonical) coordinates of the body's
@@ -274,8 +287,8 @@ class BodySDF:
 
     def _query(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Warp's closest-point query with the attributes interpolated in the same kernel: p (N, 3)
-        float32 -> (closest point, normal, canonical (N, 3) float32, sign (N,) float32, hit (N,)
-        bool), as :meth:`closest` returns them. Warp runs CPU kernels on one thread, but releases
+        float32 -> (closest point, normal, canonical (N, 3) float32, sign (N,) float32, nearest
+        face + 1 (N,) int32, 0 where none). Warp runs CPU kernels on one thread, but releases
         the GIL: large queries are split over torch's thread count (the meshing's body distances
         were a fifth of its time on one core). The barycentric interpolation runs in the kernel,
         not in numpy on the calling thread (0.3 s of the octree's and colour pass's ~1.5 s of
@@ -291,7 +304,7 @@ class BodySDF:
             wp.launch(k["closest_attributes"], dim=m,
                       inputs=[self.mesh.id, wp.array(q, dtype=wp.vec3), self.max_dist, self._f, self._v,
                               self._n, self._r, *out, sign, hit])
-            return (*(o.numpy() for o in out), sign.numpy(), hit.numpy().astype(bool))
+            return (*(o.numpy() for o in out), sign.numpy(), hit.numpy())
 
         threads = min(torch.get_num_threads(), len(p) // PARALLEL_MIN_POINTS)
         if threads < 2:
@@ -317,22 +330,28 @@ class BodySDF:
         as near (:meth:`other_part`): -> (features (N, 7), other (M, 7) or None, index (M,) of the
         points that have one, long). The other's ``d`` carries the body's sign at the point and
         the distance to that other point (differentiable in points)."""
-        c, nrm, can, s, hit = self.closest(points.detach().cpu().numpy())
+        pts = points.detach().cpu().numpy()
+        c, nrm, can, s, hit, face = self._closest_faces(pts)
         feats = self._features(points, c, nrm, can, s, hit)
         if blend <= 0 or not self.has_parts:
             return feats, None, None
         near = feats[:, 0].detach().abs().cpu().numpy()
-        pts = points.detach().cpu().numpy()
-        c1, n1, r1, _, c2, n2, r2, d2 = self.other_part(pts, near, blend, both=True)
-        sel = np.flatnonzero(hit & (d2 < 1e8))
+        # only where another part can be that near (``_face_reach``): the same result, less work
+        cand = np.flatnonzero(hit & (self._face_reach[np.maximum(face, 0)] <= 2.0 * near + blend))
+        if len(cand) == 0:
+            return feats, None, None
+        c1, n1, r1, _, c2, n2, r2, d2 = self.other_part(pts[cand], near[cand], blend, both=True)
+        keep = d2 < 1e8
+        sel = cand[keep]
         if len(sel) == 0:
             return feats, None, None
+        c1, n1, r1, c2, n2, r2 = (a[keep] for a in (c1, n1, r1, c2, n2, r2))
         idx = torch.from_numpy(sel).to(points.device)
         # there, the nearest point as the nearest part has it (the same point but where two parts
         # are exactly as near), so that the two sets of features always come from two parts
-        first = self._features(points[idx], c1[sel], n1[sel], r1[sel], s[sel], hit[sel])
+        first = self._features(points[idx], c1, n1, r1, s[sel], hit[sel])
         feats = feats.index_put((idx,), first)
-        other = self._features(points[idx], c2[sel], n2[sel], r2[sel], s[sel], hit[sel])
+        other = self._features(points[idx], c2, n2, r2, s[sel], hit[sel])
         return feats, other, idx
 
     def _features(self, points: torch.Tensor, c: np.ndarray, nrm: np.ndarray, can: np.ndarray, s: np.ndarray,
