@@ -88,7 +88,7 @@ class Phorhum(nn.Module):
 
                 raise ConfigError("this network reconstructs around a fitted body (prior 'body'): "
                                   "give it one (phorhum reconstruct fits it; Encoding.body)")
-            if self.cfg.body_blend > 0:
+            if self.cfg.body_blend > 0 and self.field.residual_scale != 0:  # (the body alone needs no blend)
                 return self._query_blended(enc, points, z, x)
             body = torch.cat([enc.body[b].features(points[b]) for b in range(B)])  # (BN, 7)
         sdf, albedo = self.field(z, camera.normalise_points(x), x, self.center, body)

@@ -137,3 +137,12 @@ def test_blended_normal_is_the_blend_of_the_two_parts_normals(two_spheres):
     assert 0.05 < w < 0.45  # inside the blend, where the weight changes
     want = (1.0 - w) * grad(m0, right) + w * grad(m0, left)
     assert torch.allclose(grad(m, two_spheres), want, atol=1e-4)
+
+
+def test_the_body_alone_is_not_blended(two_spheres):
+    """``evaluate --no-residual`` (residual_scale 0) scores the fitted body itself: its SDF is the
+    body's distance, seams and all, with or without the blend."""
+    p = _line()
+    m = _model(0.02)
+    m.field.residual_scale = 0.0
+    assert np.array_equal(_sdf(m, two_spheres, p), two_spheres.features(p)[:, 0].detach().numpy())
