@@ -109,8 +109,10 @@ class ModelConfig:
     to its nearest (under an arm, between the legs), f is evaluated with the body features of
     both parts' nearest points and blended (half and half where they are equally near, the
     nearest part's alone from this margin on), so the SDF does not jump where the nearest body
-    point jumps from one part to the other (:meth:`phorhum_cli.body.field.BodySDF.features_pair`).
-    0: off (f sees the nearest point alone, as in training)."""
+    point jumps from one part to the other (:meth:`phorhum_cli.body.field.BodySDF.features_pair`,
+    :meth:`phorhum_cli.model.phorhum.Phorhum._query_blended`; the normals are the two fields'
+    normals blended). 0: off (f sees the nearest point alone, as every shipped network was trained).
+    The shipped ``small-body`` checkpoint carries 0.015 (README, "The network")."""
     input_matte: bool = True
     """The network sees the person on a white background: training replaces the render's
     background using its mask, and ``reconstruct`` mattes the photo with the detector's
