@@ -12,6 +12,11 @@ Closest points come from Warp's BVH (``wp.mesh_query_point``; inside or outside 
 vote of three axis-aligned rays, as Warp documents it; the posed Anny body is watertight). The
 distance stays differentiable in x without differentiating Warp: ``d = sign * |x - c|`` with the
 closest point c held fixed, whose gradient is the exact distance gradient.
+
+``n`` and ``r`` jump where the nearest point jumps from one body part to another (under an arm,
+between the legs), and f with them. With ``ModelConfig.body_blend`` the body's faces carry five
+part labels (:func:`part_of_faces`) and :meth:`BodySDF.features_pair` also gives the features of
+the nearest point on the second-nearest part, which the network blends in across the jump.
 """
 from __future__ import annotations
 
