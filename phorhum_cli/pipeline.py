@@ -88,10 +88,11 @@ def reconstruct_image(model, image_rgb: np.ndarray, mesh_cfg: MeshConfig = MeshC
     """
     from .geometry.octree import Prior, extract_mesh
     from .io.images import square_resize
-    from .io.memory import keep_freed_memory
+    from .io.memory import keep_freed_memory, resume_gc
     from .model.fields import bf16_native
 
     keep_freed_memory()  # query batches reuse freed buffers instead of faulting pages in again
+    resume_gc()  # the start-up (imports, model, body fit) is over: the collector runs again
 
     device = torch.device(device)
     model = model.to(device).eval()

@@ -80,7 +80,15 @@ def run() -> None:
     their own code, and the one worker process they may start (``reconstruct``'s early detection,
     ``body.detection``) has ended or been stopped before :func:`main` returns. ``train``, ``synth`` and ``evaluate``
     (worker processes, process groups, minutes of work) and every failure exit normally.
-    :func:`main` itself never does this: the tests run it in-process."""
+    :func:`main` itself never does this: the tests run it in-process.
+
+    The start-up of the commands in ``io.memory.GC_PAUSED_COMMANDS`` runs without Python's
+    cyclic garbage collector (``io.memory.pause_gc``; the pipeline turns it back on)."""
+    if len(sys.argv) > 1:
+        from phorhum_cli.io.memory import GC_PAUSED_COMMANDS, pause_gc
+
+        if sys.argv[1] in GC_PAUSED_COMMANDS:
+            pause_gc()
     try:
         main()
         code = 0

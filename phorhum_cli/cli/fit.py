@@ -55,6 +55,7 @@ def _fit(images, out_root, device, overwrite, early) -> None:
     from ..body.photo import fit_photo, save_fit, unseen_parts
     from ..io.checkpoints import resolve_device
     from ..io.images import load_image
+    from ..io.memory import resume_gc
     from .common import console, print_paths, progress_callback
 
     dev = resolve_device(device)
@@ -69,6 +70,7 @@ def _fit(images, out_root, device, overwrite, early) -> None:
             pf = fit_photo(img, name=str(image), device=dev, progress=cb,
                            detected=None if early is None else early.result(image))
         folder = save_fit(out_root, image.stem, body, pf, str(image), overwrite=overwrite)
+        resume_gc()  # the start-up is over (app.run paused the collector for it)
         f = pf.fit
         if not f.converged:
             console.print(f"[yellow]warning:[/] {image}: the fit did not converge (mean keypoint residual "

@@ -13,6 +13,7 @@ exits, which a command-line run does anyway.
 from __future__ import annotations
 
 import ctypes
+import gc
 import logging
 import sys
 
@@ -45,3 +46,40 @@ def keep_freed_memory() -> bool:
     _done = bool(mallopt(M_MMAP_THRESHOLD, THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD, THRESHOLD))
     log.debug("glibc mmap/trim thresholds raised to %d bytes: %s", THRESHOLD, _done)
     return _done
+
+
+GC_PAUSED_COMMANDS = frozenset({"reconstruct", "fit"})
+"""Commands whose start-up runs without Python's cyclic garbage collector (:func:`pause_gc`)."""
+
+_gc_paused = False
+
+
+def pause_gc() -> None:
+    """Switch Python's cyclic garbage collector off until :func:`resume_gc` (the ``phorhum``
+    executable does it for :data:`GC_PAUSED_COMMANDS`; a library caller's collector is never
+    touched).
+
+    Why: the start-up of ``reconstruct`` imports torch, MediaPipe's result reader, Warp and
+    trimesh (the last two in the prefetch thread, ``pipeline.prefetch_body_setup``) while the
+    main thread fits the body, all in one GIL. The ~320k objects those imports create made the
+    collector run its full (oldest-generation) pass five times, each over every object so far:
+    34, 60, 123, 132 and 186 ms (gc.callbacks, one run on the example photo), ~0.5 s of the
+    run's first three seconds in which nothing else could hold the GIL. Imports leave hardly any
+    garbage in cycles (those five passes freed 147 objects)."""
+    global _gc_paused
+    if gc.isenabled():
+        gc.disable()
+        _gc_paused = True
+
+
+def resume_gc() -> None:
+    """Undo :func:`pause_gc` (nothing when it did not pause): the objects made so far — the
+    imported modules, the network, the body — move to the collector's permanent generation
+    (``gc.freeze``), so later passes never walk them again, and the collector runs as usual from
+    here. ``pipeline.reconstruct_image`` calls it once the start-up is over (the body fitted,
+    its field built)."""
+    global _gc_paused
+    if _gc_paused:
+        _gc_paused = False
+        gc.freeze()
+        gc.enable()

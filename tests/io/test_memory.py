@@ -32,3 +32,72 @@ def test_freed_blocks_are_reused_by_the_next_batch():
     # round, about half the time)
     faults = min(faults_of_ten() for _ in range(3))
     assert faults < 2000, faults
+
+
+def _restore_gc():
+    import gc
+
+    from phorhum_cli.io import memory
+
+    memory._gc_paused = False
+    gc.unfreeze()
+    gc.enable()
+
+
+def test_pause_and_resume_gc():
+    """pause_gc switches the collector off; resume_gc freezes what exists and switches it back
+    on; resume_gc without a pause changes nothing (a library caller's collector is theirs)."""
+    import gc
+
+    from phorhum_cli.io.memory import pause_gc, resume_gc
+
+    try:
+        assert gc.isenabled()
+        resume_gc()
+        assert gc.isenabled() and gc.get_freeze_count() == 0
+        pause_gc()
+        assert not gc.isenabled()
+        resume_gc()
+        assert gc.isenabled() and gc.get_freeze_count() > 1000
+        gc.unfreeze()
+        gc.disable()  # the caller's own choice: pause_gc leaves it, resume_gc does not undo it
+        pause_gc()
+        resume_gc()
+        assert not gc.isenabled() and gc.get_freeze_count() == 0
+    finally:
+        _restore_gc()
+
+
+def test_the_executable_pauses_gc_for_reconstruct_and_the_pipeline_resumes_it(monkeypatch):
+    import gc
+
+    import numpy as np
+
+    from phorhum_cli.cli import app as cli_app
+    from phorhum_cli.config import MeshConfig, ModelConfig
+    from phorhum_cli.model.phorhum import build_model
+    from phorhum_cli.pipeline import reconstruct_image
+
+    seen = []
+
+    def fake_main():  # what the command would see; a failing exit, so run() does not os._exit
+        seen.append(gc.isenabled())
+        raise SystemExit(3)
+
+    monkeypatch.setattr(cli_app, "main", fake_main)
+    try:
+        for command, enabled in (("info", True), ("reconstruct", False)):
+            monkeypatch.setattr(sys, "argv", ["phorhum", command])
+            with pytest.raises(SystemExit) as exc:
+                cli_app.run()
+            assert exc.value.code == 3
+            assert seen[-1] is enabled, command
+        assert not gc.isenabled()
+        torch.manual_seed(0)
+        cfg = ModelConfig.tiny()
+        img = (np.random.default_rng(0).random((cfg.image_size, cfg.image_size, 3)) * 255).astype(np.uint8)
+        rec = reconstruct_image(build_model(cfg).eval(), img, MeshConfig(resolution=32, precision="fp32"))
+        assert len(rec.faces) > 100
+        assert gc.isenabled() and gc.get_freeze_count() > 1000
+    finally:
+        _restore_gc()
