@@ -17,7 +17,9 @@ at a previous version, measured in one run; prints Markdown tables (see README).
    are timed with
    ``getrusage`` (all threads): wall, user, system. The octree row also gives the SDF queries
    and their throughput in GFLOP/s of f's MLP, beside the matmul peak of step 1 (f's second
-   evaluations near the body parts' seams, ``ModelConfig.body_blend``, count as MLP work). ``floaters``
+   evaluations near the body parts' seams, ``ModelConfig.body_blend``, count as MLP work), and
+   beside the mean of two more peaks, measured just before and just after the octree (outside
+   its timing). ``floaters``
    (the mesh's connected components) holds the run's first ``import trimesh``, ~0.6 s, which a
    later stage would pay otherwise; it used to count as octree time.
 
@@ -135,6 +137,22 @@ def stages(image: str, texture: bool, cli_args: list[str]) -> dict:
             setattr(m, name, wrap(getattr(m, name), stage))
         except (ImportError, AttributeError):
             pass
+    # the fp32 matmul peak just before and just after the octree (outside its timing): this
+    # machine's speed drifts within seconds, so a peak taken at the end of the run (the other
+    # one reported) can belong to another spell than the octree it is compared with
+    around = []
+    from phorhum_cli.geometry import octree as _octree
+
+    timed_octree = _octree.extract_mesh
+
+    def octree_between_peaks(*a, **kw):
+        around.append(matmul_peak())
+        try:
+            return timed_octree(*a, **kw)
+        finally:
+            around.append(matmul_peak())
+
+    _octree.extract_mesh = octree_between_peaks
     from phorhum_cli.io.checkpoints import load_model, resolve_device
 
     model = load_model(None, resolve_device("auto"))
@@ -154,6 +172,7 @@ def stages(image: str, texture: bool, cli_args: list[str]) -> dict:
             "blend_queries": stats.get("blend_queries", 0),
             "flops_per_query": mlp_flops_per_point(cfg, model.field.in_dim), "module": phorhum_cli.__file__,
             "threads": torch.get_num_threads(), "peak": matmul_peak(),
+            "peak_around_octree": [statistics.mean(p[i] for p in around) for i in range(2)] if around else None,
             "peak_bf16": matmul_peak(dtype=torch.bfloat16), "precision": stats.get("precision", "fp32")}
 
 
@@ -273,6 +292,9 @@ def main() -> None:
                 stage_runs[name].append(json.loads(out.read_text()))
         for name, rs in stage_runs.items():
             st[name] = dict(rs[len(rs) // 2])
+            if all(r.get("peak_around_octree") for r in rs):
+                st[name]["peak_around_octree"] = [statistics.median(r["peak_around_octree"][i] for r in rs)
+                                                  for i in range(2)]
             st[name]["stages"] = {row: [statistics.median(r["stages"][row][i] for r in rs) for i in range(3)]
                                   for row in rs[0]["stages"]}
     finally:
@@ -317,10 +339,16 @@ def main() -> None:
         gf = s["flops_per_query"] * (q + bq) / oct_wall / 1e9
         gf_cpu = s["flops_per_query"] * (q + bq) / (oct_user + oct_sys) / 1e9
         pk, pk_cpu = s["peak"]
+        around = s.get("peak_around_octree")
+        if around:
+            near = (f"; against the mean of the peaks just before and just after the octree, "
+                    f"{around[0]:.1f} GFLOP/s: **{100 * gf / around[0]:.0f} %**")
+        else:
+            near = ""
         blend = f" (+ {bq:,} second evaluations of f for the parts' blend, counted)" if bq else ""
         print(f"- {name}: {q:,} SDF queries{blend} ({100 * q / 257 ** 3:.2f} % of 257³), {s['faces']:,} faces; octree stage "
               f"{gf:.1f} GFLOP/s of f's MLP = {100 * gf / pk:.0f} % of that process's matmul peak "
-              f"({pk:.1f} GFLOP/s, {s['threads']} threads); per CPU second {gf_cpu:.1f} = {100 * gf_cpu / pk_cpu:.0f} % "
+              f"({pk:.1f} GFLOP/s at the end of the run, {s['threads']} threads){near}; per CPU second {gf_cpu:.1f} = {100 * gf_cpu / pk_cpu:.0f} % "
               f"of {pk_cpu:.1f}; the MLP in {s.get('precision', 'fp32')}, beside a bfloat16 matmul peak of "
               f"{s['peak_bf16'][0]:.1f} GFLOP/s ({100 * gf / s['peak_bf16'][0]:.0f} % of it); "
               f"code from {Path(s['module']).parent.parent}")
