@@ -35,6 +35,8 @@ def relight(
 
     if (from_image is None) == (light_file is None):
         raise ConfigError("pass exactly one of --from IMAGE or --light light.json")
+    if from_image is not None and from_image.suffix.lower() == ".json":
+        raise ConfigError(f"--from takes a photo; {from_image} is a light file: pass it with --light {from_image}")
     if albedo is not None:
         from phorhum_cli.texture.photo_albedo import check_source
 

@@ -109,6 +109,13 @@ def test_relight_cli(result, tmp_path):
                                  "--checkpoint", str(ck), "--device", "cpu"])
     assert r.exit_code == 0, r.output
     assert len(json.loads((tmp_path / "m.json").read_text())["code"]) == 16
+    # a light file given as the photo: a ConfigError (one line, exit 2 from main) naming the
+    # option it belongs to, before any work
+    from phorhum_cli.errors import ConfigError
+
+    r = CliRunner().invoke(app, ["relight", str(d), "--from", str(lf), "-o", str(tmp_path / "o2")])
+    assert isinstance(r.exception, ConfigError) and f"--light {lf}" in str(r.exception), r.output
+    assert not (tmp_path / "o2").exists()
 
 
 class _Shading:
