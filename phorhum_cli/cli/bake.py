@@ -45,6 +45,9 @@ def bake(
         stem = "mesh_textured" if in_place else f"{source.stem}_textured"
         refuse_existing(textured_files(source if in_place else (out or source.parent), stem),
                         "pass --overwrite to bake again, or choose another -o")
+    from phorhum_cli.io.memory import resume_gc
+
+    resume_gc()  # the imports are done (app.run paused the collector for them)
     with progress_callback() as cb:
         if source.is_dir():
             dev = resolve_device(device)

@@ -23,6 +23,7 @@ def light(
     """
     from phorhum_cli.io.checkpoints import load_model, resolve_device
     from phorhum_cli.io.images import load_image
+    from phorhum_cli.io.memory import resume_gc
     from phorhum_cli.light import save_fitted_light
     from phorhum_cli.pipeline import check_light_from, photo_light
 
@@ -36,6 +37,7 @@ def light(
     img = load_image(image)
     dev = resolve_device(device)
     model = load_model(checkpoint, dev)
+    resume_gc()  # the start-up is over (app.run paused the collector for it)
     code, kind = photo_light(model, img, str(image), dev, light_from)
     _, err = save_fitted_light(out, model, code, dev, source=f"{image} ({kind})",
                                checkpoint=None if checkpoint is None else str(checkpoint))

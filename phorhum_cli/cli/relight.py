@@ -49,6 +49,9 @@ def relight(
     dev = resolve_device(device)
     from phorhum_cli.io.checkpoints import load_model
     model = resolve_model(record, checkpoint, dev, None) or load_model(None, dev)
+    from phorhum_cli.io.memory import resume_gc
+
+    resume_gc()  # the start-up is over (app.run paused the collector for it)
     if from_image is not None:
         code, kind = photo_light(model, load_image(from_image), str(from_image), dev, light_from)
         source = str(from_image)

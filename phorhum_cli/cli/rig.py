@@ -36,6 +36,9 @@ def rig(
         if (r / AVATAR_FILE).exists() and not overwrite:
             raise OutputError(f"{r / AVATAR_FILE} already exists; pass --overwrite to replace it")
     body = get_body("cpu")
+    from ..io.memory import resume_gc
+
+    resume_gc()  # the start-up is over (app.run paused the collector for it)
     table = Table(title="phorhum rig")
     for col in ("result", "vertices", "matched", "seconds", "output"):
         table.add_column(col)

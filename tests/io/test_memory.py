@@ -86,7 +86,12 @@ def test_the_executable_pauses_gc_for_reconstruct_and_the_pipeline_resumes_it(mo
 
     monkeypatch.setattr(cli_app, "main", fake_main)
     try:
-        for command, enabled in (("info", True), ("reconstruct", False)):
+        from phorhum_cli.io.memory import GC_PAUSED_COMMANDS
+
+        assert {"reconstruct", "fit", "light", "relight", "bake", "rig"} <= GC_PAUSED_COMMANDS
+        assert not {"train", "synth", "evaluate"} & GC_PAUSED_COMMANDS  # long runs keep it throughout
+        for command, enabled in (("info", True), ("train", True), *((c, False) for c in sorted(GC_PAUSED_COMMANDS))):
+            _restore_gc()
             monkeypatch.setattr(sys, "argv", ["phorhum", command])
             with pytest.raises(SystemExit) as exc:
                 cli_app.run()

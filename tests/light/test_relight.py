@@ -105,9 +105,20 @@ def test_relight_cli(result, tmp_path):
                                  "--frames", "2", "--device", "cpu"])
     assert r.exit_code == 0, r.output
     assert (tmp_path / "o" / "relit_turntable.png").exists()
-    r = CliRunner().invoke(app, ["light", str(d / "input.png"), "-o", str(tmp_path / "m.json"),
-                                 "--checkpoint", str(ck), "--device", "cpu"])
-    assert r.exit_code == 0, r.output
+    import gc
+
+    from phorhum_cli.io import memory
+
+    memory.pause_gc()  # as the executable does for `light`: the command turns it back on
+    try:
+        r = CliRunner().invoke(app, ["light", str(d / "input.png"), "-o", str(tmp_path / "m.json"),
+                                     "--checkpoint", str(ck), "--device", "cpu"])
+        assert r.exit_code == 0, r.output
+        assert gc.isenabled()
+    finally:
+        memory._gc_paused = False
+        gc.unfreeze()
+        gc.enable()
     assert len(json.loads((tmp_path / "m.json").read_text())["code"]) == 16
     # a light file given as the photo: a ConfigError (one line, exit 2 from main) naming the
     # option it belongs to, before any work
