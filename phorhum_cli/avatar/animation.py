@@ -166,6 +166,9 @@ def animate_result(result_dir: str | Path, pose: str | Path, out: str | Path, ov
     if not out.parent.is_dir():
         raise OutputError(f"{out.parent} does not exist; create it or choose another -o")
     body = get_body() if body is None else body
+    from ..io.memory import resume_gc
+
+    resume_gc()  # the start-up is over (the executable paused the collector for it)
     name, target = load_pose(pose, list(body.bone_labels))
     t0 = time.perf_counter()
     av = rig_result(result_dir, body)

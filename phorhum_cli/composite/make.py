@@ -100,6 +100,9 @@ def make_group_picture(scene: str | Path, subjects: list[str | Path], out: str |
             else:
                 order.append(s)
         subs = [load_subject(d, albedo) for d in order]
+        from ..io.memory import resume_gc
+
+        resume_gc()  # the start-up is over (the executable paused the collector for it)
         names = [s.name for s in subs]
         if len(set(names)) != len(names):
             for i, s in enumerate(subs):

@@ -48,11 +48,12 @@ def keep_freed_memory() -> bool:
     return _done
 
 
-GC_PAUSED_COMMANDS = frozenset({"reconstruct", "fit", "light", "relight", "bake", "rig"})
+GC_PAUSED_COMMANDS = frozenset({"reconstruct", "fit", "light", "relight", "bake", "rig", "animate", "composite"})
 """Commands whose start-up runs without Python's cyclic garbage collector (:func:`pause_gc`);
 each resumes it once its inputs are loaded (``reconstruct``: in ``pipeline.reconstruct_image``,
-after the body fit; ``fit``: after the first photo; the others: after the network or the body is
-loaded, before their main work)."""
+after the body fit; ``fit``: after the first photo; ``composite``: once its subjects are loaded
+(or reconstructed); the others: after the network or the body is loaded, before their main
+work)."""
 
 _gc_paused = False
 
