@@ -102,7 +102,7 @@ def _kernel_locked():
                  canonical: wp.array(dtype=wp.vec3), c_out: wp.array2d(dtype=wp.vec3),
                  n_out: wp.array2d(dtype=wp.vec3), r_out: wp.array2d(dtype=wp.vec3),
                  d_out: wp.array2d(dtype=wp.float32)):
-            # one slot of two_nearest_parts' output: the point at face base b, barycentric (u, v)
+            # one slot of nearest_other_part's output: the point at face base b, barycentric (u, v)
             if b >= 0:
                 c_out[slot, tid] = _attr(faces, b, u, v, verts)
                 nrm = _attr(faces, b, u, v, normals)
@@ -115,49 +115,41 @@ def _kernel_locked():
             d_out[slot, tid] = d
 
         @wp.kernel
-        def two_nearest_parts(meshes: wp.array(dtype=wp.uint64), offsets: wp.array(dtype=wp.int32),
-                              faces: wp.array(dtype=wp.int32), verts: wp.array(dtype=wp.vec3),
-                              normals: wp.array(dtype=wp.vec3), canonical: wp.array(dtype=wp.vec3),
-                              pts: wp.array(dtype=wp.vec3), radius: wp.array(dtype=wp.float32),
-                              c_out: wp.array2d(dtype=wp.vec3), n_out: wp.array2d(dtype=wp.vec3),
-                              r_out: wp.array2d(dtype=wp.vec3), d_out: wp.array2d(dtype=wp.float32)):
-            # the closest points of the two nearest body parts (meshes over the body's vertices,
-            # each with its own faces: faces[3 * offsets[k]:] for part k) within radius[tid],
-            # unsigned; slot 0 the nearest part, slot 1 the second, d 1e9 where there is none
+        def nearest_other_part(meshes: wp.array(dtype=wp.uint64), offsets: wp.array(dtype=wp.int32),
+                               faces: wp.array(dtype=wp.int32), verts: wp.array(dtype=wp.vec3),
+                               normals: wp.array(dtype=wp.vec3), canonical: wp.array(dtype=wp.vec3),
+                               pts: wp.array(dtype=wp.vec3), radius: wp.array(dtype=wp.float32),
+                               skip: wp.array(dtype=wp.int32), c_out: wp.array2d(dtype=wp.vec3),
+                               n_out: wp.array2d(dtype=wp.vec3), r_out: wp.array2d(dtype=wp.vec3),
+                               d_out: wp.array2d(dtype=wp.float32)):
+            # the closest point of the body parts (meshes over the body's vertices, each with its
+            # own faces: faces[3 * offsets[k]:] for part k) other than part skip[tid], within
+            # radius[tid], unsigned; d 1e9 where there is none. Each part is searched only closer
+            # than the best so far, and the point's own part (the nearest, known from the body's
+            # closest-point query) not at all: 0.04 s instead of 0.17 s for the example photo's
+            # 98k candidates, on one thread, when every part was searched for the two nearest.
             tid = wp.tid()
             p = pts[tid]
-            d0 = float(1.0e9)
-            d1 = float(1.0e9)
+            d0 = radius[tid]
             b0 = int(-1)
-            b1 = int(-1)
             u0 = float(0.0)
             v0 = float(0.0)
-            u1 = float(0.0)
-            v1 = float(0.0)
             for k in range(meshes.shape[0]):
-                q = wp.mesh_query_point_no_sign(meshes[k], p, radius[tid])
-                if q.result:
-                    base = 3 * (offsets[k] + q.face)
-                    c = _attr(faces, base, q.u, q.v, verts)
-                    d = wp.length(p - c)
-                    if d < d0:
-                        d1 = d0
-                        b1 = b0
-                        u1 = u0
-                        v1 = v0
-                        d0 = d
-                        b0 = base
-                        u0 = q.u
-                        v0 = q.v
-                    elif d < d1:
-                        d1 = d
-                        b1 = base
-                        u1 = q.u
-                        v1 = q.v
+                if k != skip[tid]:
+                    q = wp.mesh_query_point_no_sign(meshes[k], p, d0)
+                    if q.result:
+                        base = 3 * (offsets[k] + q.face)
+                        d = wp.length(p - _attr(faces, base, q.u, q.v, verts))
+                        if d < d0:
+                            d0 = d
+                            b0 = base
+                            u0 = q.u
+                            v0 = q.v
+            if b0 < 0:
+                d0 = float(1.0e9)
             _put(0, tid, b0, u0, v0, d0, p, faces, verts, normals, canonical, c_out, n_out, r_out, d_out)
-            _put(1, tid, b1, u1, v1, d1, p, faces, verts, normals, canonical, c_out, n_out, r_out, d_out)
 
-        _K.update(wp=wp, closest_attributes=closest_attributes, two_nearest_parts=two_nearest_parts)
+        _K.update(wp=wp, closest_attributes=closest_attributes, nearest_other_part=nearest_other_part)
     return _K
 
 
@@ -204,7 +196,9 @@ class BodySDF:
             raise ValueError(f"{len(face_part)} part labels for {len(self.faces)} faces")
         self._parts = []  # (faces (wp), mesh) per part, kept alive for the meshes
         order, offsets = [], [0]
-        for k in np.unique(face_part):
+        labels = np.unique(face_part)
+        self._face_part = np.searchsorted(labels, face_part).astype(np.int32)  # (F,) index of its part
+        for k in labels:
             f = np.flatnonzero(face_part == k)
             order.append(f)
             offsets.append(offsets[-1] + len(f))
@@ -227,42 +221,46 @@ class BodySDF:
         """Whether :meth:`set_parts` gave it two parts or more."""
         return len(self._parts) > 1
 
-    def other_part(self, points: np.ndarray, near: np.ndarray, within: float, both: bool = False
+    def other_part(self, points: np.ndarray, near: np.ndarray, within: float, exclude: np.ndarray | None = None
                    ) -> tuple[np.ndarray, ...]:
-        """The nearest point on the second-nearest body part, for points (N, 3) whose distance to
-        the body is ``near`` (N,): -> (closest point, normal, canonical (N, 3), distance (N,)), the
-        distance 1e9 (and the point's own position) where no other part lies within ``near +
-        within``. Between two parts (under an arm, between the legs) the body's nearest point jumps
-        from one to the other; this is the point on the other side of that jump. ``both``: the
-        same four for the nearest part first, then these (where two parts are exactly as near,
-        the body's own nearest point may lie on either: these two always lie on different parts)."""
+        """The nearest point on another body part than the nearest one, for points (N, 3) whose
+        distance to the body is ``near`` (N,): -> (closest point, normal, canonical (N, 3),
+        distance (N,)), the distance 1e9 (and the point's own position) where no other part lies
+        within ``near + within``. Between two parts (under an arm, between the legs) the body's
+        nearest point jumps from one to the other; this is the point on the other side of that
+        jump. ``exclude`` (N,) int: the part (index into the parts :meth:`set_parts` made, in
+        label order) each point's nearest body point lies on, when the caller knows it (default:
+        the part of its nearest face, from the body's closest-point query); where two parts are
+        exactly as near, that is the one the query returned, and this point lies on the other."""
         k = _kernel()
         wp = k["wp"]
         p = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
         radius = (np.abs(np.asarray(near, np.float32).reshape(-1)) + np.float32(within)).astype(np.float32)
         if len(p) == 0 or len(self._parts) < 2:
             z = np.zeros((len(p), 3), np.float32)
-            none = (p.copy(), z, z.copy(), np.full(len(p), 1e9, np.float32))
-            return (*none, *none) if both else none
+            return p.copy(), z, z.copy(), np.full(len(p), 1e9, np.float32)
+        if exclude is None:
+            face = self._closest_faces(p)[5]
+            exclude = np.where(face >= 0, self._face_part[np.maximum(face, 0)], -1)
+        skip = np.ascontiguousarray(exclude, np.int32).reshape(-1)
 
-        def run(chunk: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, ...]:
-            q, rad = chunk
+        def run(chunk: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, ...]:
+            q, rad, sk = chunk
             m = len(q)
-            out = [wp.empty((2, m), dtype=wp.vec3) for _ in range(3)]
-            dist = wp.empty((2, m), dtype=wp.float32)
-            wp.launch(k["two_nearest_parts"], dim=m,
+            out = [wp.empty((1, m), dtype=wp.vec3) for _ in range(3)]
+            dist = wp.empty((1, m), dtype=wp.float32)
+            wp.launch(k["nearest_other_part"], dim=m,
                       inputs=[self._part_meshes, self._part_offsets, self._part_faces, self._v, self._n, self._r,
-                              wp.array(q, dtype=wp.vec3), wp.array(rad, dtype=wp.float32), *out, dist])
-            return (*(o.numpy() for o in out), dist.numpy())
+                              wp.array(q, dtype=wp.vec3), wp.array(rad, dtype=wp.float32),
+                              wp.array(sk, dtype=wp.int32), *out, dist])
+            return tuple(o.numpy()[0] for o in (*out, dist))
 
         threads = min(torch.get_num_threads(), len(p) // PARALLEL_MIN_POINTS)
         if threads < 2:
-            c, n, r, d = run((p, radius))
-        else:
-            parts = list(_pool(threads).map(run, zip(np.array_split(p, threads), np.array_split(radius, threads))))
-            c, n, r, d = (np.concatenate([x[i] for x in parts], axis=1) for i in range(4))
-        second = (c[1], n[1], r[1], d[1])
-        return (c[0], n[0], r[0], d[0], *second) if both else second
+            return run((p, radius, skip))
+        parts = list(_pool(threads).map(run, zip(np.array_split(p, threads), np.array_split(radius, threads),
+                                                 np.array_split(skip, threads))))
+        return tuple(np.concatenate([x[i] for x in parts]) for i in range(4))
 
     def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """points (N, 3) -> (closest point (N, 3), normal (N, 3), canonical (N, 3), sign (N,),
@@ -345,17 +343,13 @@ class BodySDF:
         cand = np.flatnonzero(hit & (self._face_reach[np.maximum(face, 0)] <= 2.0 * near + blend))
         if len(cand) == 0:
             return feats, None, None
-        c1, n1, r1, _, c2, n2, r2, d2 = self.other_part(pts[cand], near[cand], blend, both=True)
+        c2, n2, r2, d2 = self.other_part(pts[cand], near[cand], blend, exclude=self._face_part[face[cand]])
         keep = d2 < 1e8
         sel = cand[keep]
         if len(sel) == 0:
             return feats, None, None
-        c1, n1, r1, c2, n2, r2 = (a[keep] for a in (c1, n1, r1, c2, n2, r2))
+        c2, n2, r2 = (a[keep] for a in (c2, n2, r2))
         idx = torch.from_numpy(sel).to(points.device)
-        # there, the nearest point as the nearest part has it (the same point but where two parts
-        # are exactly as near), so that the two sets of features always come from two parts
-        first = self._features(points[idx], c1, n1, r1, s[sel], hit[sel])
-        feats = feats.index_put((idx,), first)
         other = self._features(points[idx], c2, n2, r2, s[sel], hit[sel])
         return feats, other, idx
 
