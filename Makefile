@@ -60,6 +60,7 @@ test: $(STAMP) $(SYSTEM_STAMP) $(NODE_STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/reconstruct.py
+	$(BIN)/python benchmarks/commands.py
 	$(BIN)/python benchmarks/synth.py
 	$(BIN)/python benchmarks/train.py
 	$(BIN)/python benchmarks/fit.py
