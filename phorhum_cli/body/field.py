@@ -96,32 +96,14 @@ def _kernel_locked():
             # Warp reads the string annotations of this module's `from __future__ import annotations` in)
             return u * a[faces[base]] + v * a[faces[base + 1]] + w2 * a[faces[base + 2]]
 
-        @wp.func
-        def _put(slot: int, tid: int, b: int, u: float, v: float, d: float, p: wp.vec3,
-                 faces: wp.array(dtype=wp.int32), verts: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.vec3),
-                 canonical: wp.array(dtype=wp.vec3), c_out: wp.array2d(dtype=wp.vec3),
-                 n_out: wp.array2d(dtype=wp.vec3), r_out: wp.array2d(dtype=wp.vec3),
-                 d_out: wp.array2d(dtype=wp.float32)):
-            # one slot of nearest_other_part's output: the point at face base b, barycentric (u, v)
-            if b >= 0:
-                c_out[slot, tid] = _attr(faces, b, u, v, verts)
-                nrm = _attr(faces, b, u, v, normals)
-                n_out[slot, tid] = nrm / wp.max(wp.length(nrm), 1.0e-9)
-                r_out[slot, tid] = _attr(faces, b, u, v, canonical)
-            else:
-                c_out[slot, tid] = p
-                n_out[slot, tid] = wp.vec3(0.0, 0.0, 0.0)
-                r_out[slot, tid] = wp.vec3(0.0, 0.0, 0.0)
-            d_out[slot, tid] = d
-
         @wp.kernel
         def nearest_other_part(meshes: wp.array(dtype=wp.uint64), offsets: wp.array(dtype=wp.int32),
                                faces: wp.array(dtype=wp.int32), verts: wp.array(dtype=wp.vec3),
                                normals: wp.array(dtype=wp.vec3), canonical: wp.array(dtype=wp.vec3),
                                pts: wp.array(dtype=wp.vec3), radius: wp.array(dtype=wp.float32),
-                               skip: wp.array(dtype=wp.int32), c_out: wp.array2d(dtype=wp.vec3),
-                               n_out: wp.array2d(dtype=wp.vec3), r_out: wp.array2d(dtype=wp.vec3),
-                               d_out: wp.array2d(dtype=wp.float32)):
+                               skip: wp.array(dtype=wp.int32), c_out: wp.array(dtype=wp.vec3),
+                               n_out: wp.array(dtype=wp.vec3), r_out: wp.array(dtype=wp.vec3),
+                               d_out: wp.array(dtype=wp.float32)):
             # the closest point of the body parts (meshes over the body's vertices, each with its
             # own faces: faces[3 * offsets[k]:] for part k) other than part skip[tid], within
             # radius[tid], unsigned; d 1e9 where there is none. Each part is searched only closer
@@ -145,9 +127,17 @@ def _kernel_locked():
                             b0 = base
                             u0 = q.u
                             v0 = q.v
-            if b0 < 0:
-                d0 = float(1.0e9)
-            _put(0, tid, b0, u0, v0, d0, p, faces, verts, normals, canonical, c_out, n_out, r_out, d_out)
+            if b0 >= 0:
+                c_out[tid] = _attr(faces, b0, u0, v0, verts)
+                nrm = _attr(faces, b0, u0, v0, normals)
+                n_out[tid] = nrm / wp.max(wp.length(nrm), 1.0e-9)
+                r_out[tid] = _attr(faces, b0, u0, v0, canonical)
+                d_out[tid] = d0
+            else:
+                c_out[tid] = p
+                n_out[tid] = wp.vec3(0.0, 0.0, 0.0)
+                r_out[tid] = wp.vec3(0.0, 0.0, 0.0)
+                d_out[tid] = 1.0e9
 
         _K.update(wp=wp, closest_attributes=closest_attributes, nearest_other_part=nearest_other_part)
     return _K
@@ -247,13 +237,13 @@ class BodySDF:
         def run(chunk: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, ...]:
             q, rad, sk = chunk
             m = len(q)
-            out = [wp.empty((1, m), dtype=wp.vec3) for _ in range(3)]
-            dist = wp.empty((1, m), dtype=wp.float32)
+            out = [wp.empty(m, dtype=wp.vec3) for _ in range(3)]
+            dist = wp.empty(m, dtype=wp.float32)
             wp.launch(k["nearest_other_part"], dim=m,
                       inputs=[self._part_meshes, self._part_offsets, self._part_faces, self._v, self._n, self._r,
                               wp.array(q, dtype=wp.vec3), wp.array(rad, dtype=wp.float32),
                               wp.array(sk, dtype=wp.int32), *out, dist])
-            return tuple(o.numpy()[0] for o in (*out, dist))
+            return tuple(o.numpy() for o in (*out, dist))
 
         threads = min(torch.get_num_threads(), len(p) // PARALLEL_MIN_POINTS)
         if threads < 2:

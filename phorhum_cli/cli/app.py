@@ -83,7 +83,8 @@ def run() -> None:
     :func:`main` itself never does this: the tests run it in-process.
 
     The start-up of the commands in ``io.memory.GC_PAUSED_COMMANDS`` runs without Python's
-    cyclic garbage collector (``io.memory.pause_gc``; the pipeline turns it back on)."""
+    cyclic garbage collector (``io.memory.pause_gc``); each turns it back on once its inputs are
+    loaded (see there)."""
     if len(sys.argv) > 1:
         from phorhum_cli.io.memory import GC_PAUSED_COMMANDS, pause_gc
 

@@ -80,8 +80,8 @@ def resume_gc() -> None:
     """Undo :func:`pause_gc` (nothing when it did not pause): the objects made so far — the
     imported modules, the network, the body — move to the collector's permanent generation
     (``gc.freeze``), so later passes never walk them again, and the collector runs as usual from
-    here. ``pipeline.reconstruct_image`` calls it once the start-up is over (the body fitted,
-    its field built)."""
+    here. Each command of :data:`GC_PAUSED_COMMANDS` calls it once its start-up is over (where,
+    see there)."""
     global _gc_paused
     if _gc_paused:
         _gc_paused = False
